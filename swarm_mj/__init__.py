@@ -1,0 +1,22 @@
+"""swarm-mj: consensus-based control of quadrotor swarms, from the paper's
+integrator model to MuJoCo quadrotors.
+
+    import swarm_mj
+    scenario = swarm_mj.load_scenario("formation-square", {"swarm.agents": 6})
+    result = swarm_mj.simulate(scenario, model="ideal")
+    result.metrics["formation_error_final"]
+    result.save("runs/square")
+"""
+
+from swarm_mj.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
+from swarm_mj.simulate import Result, simulate
+
+__version__ = "0.1.0"
+__all__ = [
+    "Result",
+    "Scenario",
+    "ScenarioError",
+    "builtin_scenarios",
+    "load_scenario",
+    "simulate",
+]

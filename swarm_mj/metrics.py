@@ -1,0 +1,127 @@
+"""Metrics of a recorded run, computed from the trajectory alone (pure numpy).
+
+The same functions score the ideal and the physical model, so their numbers
+compare directly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+
+from swarm_mj.planning.obstacles import ObstacleSet, nearest_points
+
+CONVERGED = 0.01  # formation error below which a formation counts as reached
+_CHUNK = 64  # time samples per vectorised block (bounds memory for large N)
+_MAX_EVENTS = 50  # collision events listed in full
+
+
+def _chunks(count: int) -> Iterator[slice]:
+    for start in range(0, count, _CHUNK):
+        yield slice(start, min(start + _CHUNK, count))
+
+
+def _distances(block: np.ndarray) -> np.ndarray:
+    diff = block[:, :, None, :] - block[:, None, :, :]
+    return np.sqrt(np.einsum("tijk,tijk->tij", diff, diff))
+
+
+def formation_error(positions: np.ndarray, desired: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """Per sample (T,): mean over active pairs of | ||x_i - x_j|| - d_ij | / d_ij.
+
+    positions (T, N, 3) m, desired (N, N) m, active (T, N) bool.
+    """
+    n = desired.shape[0]
+    upper = np.triu(np.ones((n, n), dtype=bool), k=1) & (desired > 0)
+    out = np.empty(positions.shape[0])
+    for sl in _chunks(positions.shape[0]):
+        dist = _distances(positions[sl])
+        pairs = upper[None] & active[sl, :, None] & active[sl, None, :]
+        rel = np.abs(dist - desired) / np.where(desired > 0, desired, 1.0)
+        count = pairs.sum(axis=(1, 2))
+        out[sl] = np.where(count > 0, (rel * pairs).sum(axis=(1, 2)) / np.maximum(count, 1), 0.0)
+    return out
+
+
+def convergence_iteration(error: np.ndarray, threshold: float = CONVERGED) -> int | None:
+    """First index from which `error` stays below `threshold`; None if never."""
+    above = np.flatnonzero(error >= threshold)
+    if above.size == 0:
+        return 0
+    first = int(above[-1]) + 1
+    return first if first < error.size else None
+
+
+def min_pair_distance(positions: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """Per sample (T,): smallest centre-to-centre distance between active agents (m)."""
+    n = positions.shape[1]
+    out = np.empty(positions.shape[0])
+    for sl in _chunks(positions.shape[0]):
+        dist = _distances(positions[sl])
+        mask = active[sl, :, None] & active[sl, None, :] & ~np.eye(n, dtype=bool)[None]
+        out[sl] = np.where(mask, dist, np.inf).min(axis=(1, 2))
+    return out
+
+
+def obstacle_distance(positions: np.ndarray, obstacles: ObstacleSet) -> np.ndarray:
+    """(T, N): signed distance from each agent's centre to the nearest obstacle surface (m)."""
+    t, n, _ = positions.shape
+    if not obstacles.count:
+        return np.full((t, n), np.inf)
+    _, dist = nearest_points(positions.reshape(-1, 3), obstacles)
+    return dist.min(axis=1).reshape(t, n)
+
+
+def collisions(
+    positions: np.ndarray,
+    active: np.ndarray,
+    radius: float,
+    obstacles: ObstacleSet,
+    dt: float,
+) -> dict:
+    """Contact onsets of vehicle spheres of `radius`: agent-agent, agent-obstacle, ground.
+
+    Counted once per contact (when it starts), with the time and place of each.
+    """
+    n = positions.shape[1]
+    events: list[dict] = []
+    counts = {"agent_agent": 0, "agent_obstacle": 0, "ground": 0}
+    iu, ju = np.triu_indices(n, k=1)
+    prev_pairs = np.zeros(iu.size, dtype=bool)
+    prev_obst = np.zeros(n, dtype=bool)
+    prev_ground = np.zeros(n, dtype=bool)
+    obst_dist = obstacle_distance(positions, obstacles)
+    for sl in _chunks(positions.shape[0]):
+        dist = _distances(positions[sl])[:, iu, ju]
+        both = active[sl][:, iu] & active[sl][:, ju]
+        pair_hit = (dist < 2.0 * radius) & both
+        obst_hit = (obst_dist[sl] < radius) & active[sl]
+        ground_hit = (positions[sl, :, 2] < radius) & active[sl]
+        for offset in range(pair_hit.shape[0]):
+            t = sl.start + offset
+            for kind, hit, prev, who in (
+                ("agent_agent", pair_hit[offset], prev_pairs, None),
+                ("agent_obstacle", obst_hit[offset], prev_obst, "agent"),
+                ("ground", ground_hit[offset], prev_ground, "agent"),
+            ):
+                onset = np.flatnonzero(hit & ~prev)
+                counts[kind] += onset.size
+                for idx in onset[: max(0, _MAX_EVENTS - len(events))]:
+                    if who is None:
+                        agents = [int(iu[idx]), int(ju[idx])]
+                        place = (positions[t, iu[idx]] + positions[t, ju[idx]]) / 2.0
+                    else:
+                        agents = [int(idx)]
+                        place = positions[t, idx]
+                    events.append(
+                        {
+                            "kind": kind,
+                            "iteration": t,
+                            "time_s": round(t * dt, 9),
+                            "agents": agents,
+                            "position": [float(v) for v in place],
+                        }
+                    )
+                prev[:] = hit
+    return {**counts, "events": events}

@@ -1,0 +1,34 @@
+"""Where the package's data lives: vehicle models and built-in scenarios."""
+
+from __future__ import annotations
+
+import importlib.resources
+from pathlib import Path
+
+_REPO_MODELS = Path(__file__).resolve().parent.parent / "models"
+
+
+def models_dir() -> Path:
+    """The `models/` folder, from a source checkout / editable install or a wheel.
+
+    In a checkout `models/` sits beside the package; in a wheel it is shipped as
+    the package `swarm_mj._models` (pyproject maps one onto the other).
+    """
+    if _REPO_MODELS.is_dir():
+        return _REPO_MODELS
+    return Path(str(importlib.resources.files("swarm_mj._models")))
+
+
+def scenarios_dir() -> Path:
+    """The folder of built-in scenario TOML files."""
+    return Path(str(importlib.resources.files("swarm_mj.scenarios")))
+
+
+def vehicle_path(name_or_path: str) -> Path:
+    """Resolve a vehicle: a built-in name (`crazyflie`) or a path to an MJCF file."""
+    builtin = {
+        "crazyflie": models_dir() / "crazyflie" / "cf2.xml",
+    }
+    if name_or_path in builtin:
+        return builtin[name_or_path]
+    return Path(name_or_path).expanduser()

@@ -1,0 +1,52 @@
+"""Leader-following consensus: aggregation (eq 3-4) and displacement-based formation.
+
+Leader: x_l(k+1) = x*_l(k+1), its known target (eq 3).
+Aggregation follower (eq 4): x_i(k+1) = x_i(k) - mean_{j in M_i}(x_i(k) - x_j(k)),
+i.e. the mean of its neighbours. Formation follower (displacement-based): the
+same law on x - p, with p the agent's slot in the pattern, so agents agree on a
+common reference instead of a common point. Agents without neighbours stay put
+(eq 2).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def neighbour_mean(values: np.ndarray, neighbours: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean over each agent's neighbours of `values` (N, 3), and a has-neighbours mask (N,)."""
+    weights = neighbours.astype(float)
+    count = weights.sum(axis=1)
+    mean = (weights @ values) / np.maximum(count, 1.0)[:, None]
+    return mean, count > 0
+
+
+def aggregation_step(
+    positions: np.ndarray, neighbours: np.ndarray, leader: int, leader_target: np.ndarray
+) -> np.ndarray:
+    """One iteration of eq 3-4 for every agent, (N, 3)."""
+    mean, connected = neighbour_mean(positions, neighbours)
+    nxt = np.where(connected[:, None], mean, positions)
+    nxt[leader] = leader_target
+    return nxt
+
+
+def formation_consensus_step(
+    positions: np.ndarray,
+    slots: np.ndarray,
+    neighbours: np.ndarray,
+    leader: int,
+    leader_target: np.ndarray,
+    *,
+    gain: float = 1.0,
+) -> np.ndarray:
+    """Displacement-based leader-following consensus, (N, 3).
+
+    Follower i moves a fraction `gain` (0, 1] of the way to where its neighbours
+    say it should be: mean_j (x_j + p_i - p_j). gain = 1 is the jump of eq 4.
+    """
+    mean, connected = neighbour_mean(positions - slots, neighbours)
+    wanted = mean + slots
+    nxt = np.where(connected[:, None], positions + gain * (wanted - positions), positions)
+    nxt[leader] = leader_target
+    return nxt

@@ -1,0 +1,49 @@
+"""Leader selection: a fixed leader, random switching every K iterations, hand-over
+of the target on every switch, and re-election when the leader is lost.
+
+Only the leader knows the mission target. On a switch the target is handed over:
+for missions defined by a path (formation holding, tracking) the new leader takes
+the path shifted by the displacement between the two leaders, so the swarm keeps
+flying the same path in formation; for missions defined by a point (goal,
+aggregation) the new leader takes the point itself.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def switch_due(iteration: int, switch_every: int) -> bool:
+    """True at the iterations where a random leader switch happens (never at k = 0)."""
+    return switch_every > 0 and iteration > 0 and iteration % switch_every == 0
+
+
+def random_successor(rng: np.random.Generator, current: int, active: np.ndarray) -> int:
+    """A new leader drawn uniformly among the active agents other than `current`."""
+    candidates = np.flatnonzero(active)
+    candidates = candidates[candidates != current]
+    if candidates.size == 0:
+        return current
+    return int(rng.choice(candidates))
+
+
+def reelect(positions: np.ndarray, lost: int, active: np.ndarray) -> int:
+    """The active agent nearest to the lost leader's last position (lowest id on ties)."""
+    candidates = np.flatnonzero(active)
+    if candidates.size == 0:
+        raise ValueError("no active agent left to elect as leader")
+    dist = np.linalg.norm(positions[candidates] - positions[lost], axis=1)
+    return int(candidates[np.argmin(dist)])
+
+
+def hand_over(
+    offset: np.ndarray, old_position: np.ndarray, new_position: np.ndarray, *, relative: bool
+) -> np.ndarray:
+    """The reference offset (3,) the new leader adds to the mission reference.
+
+    relative: the path is shifted by the leaders' displacement (new - old);
+    absolute: the new leader takes the same target point (offset unchanged).
+    """
+    if relative:
+        return offset + (new_position - old_position)
+    return offset.copy()

@@ -1,0 +1,326 @@
+"""One planner iteration: topology, leader, mission reference, formation law,
+repulsion and the speed bound, for all agents at once.
+
+The planner turns the agents' current positions x(k) into the next waypoints
+x(k+1). The ideal model feeds the waypoints straight back (the integrator of
+eq 1); the physical model flies them and feeds back the measured positions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from swarm_mj.planning import consensus, leader, newton, repulsion, topology
+from swarm_mj.planning.formations import desired_distances, pattern_offsets
+from swarm_mj.planning.obstacles import ObstacleSet, nearest_points, push_out
+from swarm_mj.planning.trajectories import step_towards, trajectory_point
+
+if TYPE_CHECKING:  # the planning layer reads scenarios but does not load them
+    from swarm_mj.scenario import Scenario
+
+# Default step per method: the consensus gain (1 = eq 4's jump to the neighbour
+# mean) and the paper's lambda (or p when adaptive), chosen by the seed sweep in
+# scripts/convergence_study.py.
+DEFAULT_STEP = {"consensus": 1.0, "paper": 0.6}
+
+# Relative distance error below which the paper method starts flattening the
+# formation into its plane (see newton.plane_step): earlier, the third dimension
+# lets the shape unfold past configurations that are local minima in the plane.
+PLANE_ONSET = 0.05
+
+# Missions whose target is a path the formation carries (relative hand-over)
+# rather than a point the leader must reach itself (absolute hand-over).
+RELATIVE_HANDOVER = ("formation", "tracking")
+
+
+@dataclass(frozen=True)
+class PlannerStep:
+    """What one iteration produced."""
+
+    positions: np.ndarray  # (N, 3) m, waypoints x(k+1)
+    leader: int  # leader during this iteration
+    leader_target: np.ndarray  # (3,) m, x*_l(k+1)
+    links: int  # number of undirected communication links at k
+    connected: bool  # the graph of active agents at k is connected
+    single_file: bool  # the time-varying single-file pattern was in force
+
+
+def obstacle_set(scenario: Scenario) -> ObstacleSet:
+    """Array form of the scenario's obstacles."""
+    boxes = [o for o in scenario.obstacles if o.kind == "box"]
+    cyls = [o for o in scenario.obstacles if o.kind == "cylinder"]
+    return ObstacleSet(
+        box_center=np.array([o.center for o in boxes], float).reshape(-1, 3),
+        box_half=np.array([o.size for o in boxes], float).reshape(-1, 3) / 2.0,
+        cyl_center=np.array([o.center for o in cyls], float).reshape(-1, 3),
+        cyl_radius=np.array([o.radius for o in cyls], float),
+        cyl_half_height=np.array([o.height for o in cyls], float) / 2.0,
+    )
+
+
+class Planner:
+    """The paper's planning layer for one swarm.
+
+    Args:
+      scenario: the validated scenario.
+      initial_positions: (N, 3) m, x(0).
+      rng: the generator for random leader switching.
+    """
+
+    def __init__(self, scenario: Scenario, initial_positions: np.ndarray, rng: np.random.Generator):
+        sw, pl, ms = scenario.swarm, scenario.planner, scenario.mission
+        self.scenario = scenario
+        self.n = sw.agents
+        self.dt = pl.dt
+        self.method = pl.method
+        self.step_size = pl.step if pl.step is not None else DEFAULT_STEP[pl.method]
+        self.max_step = None if pl.max_speed is None else pl.max_speed * pl.dt
+        self.slots = pattern_offsets(
+            sw.formation,
+            self.n,
+            sw.spacing,
+            offsets=None if sw.offsets is None else np.array(sw.offsets),
+            columns=sw.columns,
+        )
+        self.desired = desired_distances(self.slots)
+        self.eps_r = pl.repulsion_range or 2.0 * sw.safety_distance
+        self.eps_obstacle = pl.obstacle_range or self.eps_r
+        self.rep = dict(gain=pl.repulsion_gain, c_r=pl.repulsion_cr, mu=pl.repulsion_mu)
+        self.obstacles = obstacle_set(scenario)
+        self.rng = rng
+
+        x0 = np.asarray(initial_positions, dtype=float)
+        self.iteration = 0
+        self.leader = scenario.leader.id
+        self.active = np.ones(self.n, dtype=bool)
+        self.offset = np.zeros(3)  # hand-over offset added to the mission reference
+        self.anchor = x0[self.leader].copy()  # formation mission: the held point
+        self.path_start = np.array(ms.start if ms.start is not None else x0[self.leader], float)
+        self.zeta_prev: np.ndarray | None = None
+        self.single_file = False
+        self.file_order: np.ndarray | None = None
+        self.file_heading = np.array([1.0, 0.0, 0.0])
+        self.trail: list[np.ndarray] = []
+        self.clear_for = 0
+        self.switch_pending = False
+        self.heading = self._initial_heading()
+
+    # ------------------------------------------------------------------ roles
+
+    def lose_agent(self, agent: int, positions: np.ndarray) -> None:
+        """Remove an agent (a lost vehicle); re-elect and hand over if it led."""
+        self.active[agent] = False
+        if agent == self.leader:
+            new = leader.reelect(positions, agent, self.active)
+            self._hand_over(new, positions)
+
+    def _hand_over(self, new: int, positions: np.ndarray) -> None:
+        relative = self.scenario.mission.kind in RELATIVE_HANDOVER
+        self.offset = leader.hand_over(
+            self.offset, positions[self.leader], positions[new], relative=relative
+        )
+        self.leader = new
+
+    # ------------------------------------------------------------------ references
+
+    def _goal_reached(self, x: np.ndarray) -> bool:
+        """A goal or aggregation leader at its point: the mission is done and the
+        leader role no longer switches (each switch would move the swarm again)."""
+        ms = self.scenario.mission
+        if ms.kind not in ("goal", "aggregation"):
+            return False
+        goal = np.asarray(ms.goal, float) + self.offset
+        return bool(np.linalg.norm(x[self.leader] - goal) <= ms.tolerance)
+
+    def _initial_heading(self) -> np.ndarray:
+        ms = self.scenario.mission
+        if ms.kind == "tracking" and ms.end is not None:
+            return _horizontal_unit(np.asarray(ms.end) - self.path_start, np.array([1.0, 0, 0]))
+        if ms.goal is not None:
+            return _horizontal_unit(np.asarray(ms.goal) - self.anchor, np.array([1.0, 0, 0]))
+        return np.array([1.0, 0.0, 0.0])
+
+    def reference(self, k: int) -> np.ndarray:
+        """The mission's path point at iteration k, before the hand-over offset."""
+        ms = self.scenario.mission
+        if ms.kind == "tracking":
+            return trajectory_point(
+                ms.trajectory,
+                k * self.dt,
+                start=self.path_start,
+                end=np.asarray(ms.end, float),
+                speed=ms.speed,
+                amplitude=ms.amplitude,
+                period=ms.period,
+            )
+        return self.anchor.copy()
+
+    def _leader_target(self, x: np.ndarray, push_obstacles: np.ndarray) -> np.ndarray:
+        ms = self.scenario.mission
+        lead = self.leader
+        if ms.kind == "tracking":
+            return self.reference(self.iteration + 1) + self.offset
+        if ms.kind == "formation":
+            if ms.goal is not None:
+                self.anchor = step_towards(self.anchor, np.asarray(ms.goal), ms.speed * self.dt)
+            return self.anchor + self.offset
+        # goal / aggregation: the leader knows only the point and avoids obstacles
+        # on its way; the other agents make room for it.
+        goal = np.asarray(ms.goal, float) + self.offset
+        return step_towards(x[lead], goal, ms.speed * self.dt) + push_obstacles[lead]
+
+    # ------------------------------------------------------------------ pattern
+
+    def _update_pattern(self, x: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Slots and desired distances in force at this iteration.
+
+        The nominal pattern, or, while any agent is within reshape_range of an
+        obstacle, a single file along the leader's trail: the formation pattern
+        is changed on-line so the swarm fits through passages the pattern does
+        not (the paper's social foraging). Followers are ranked by how far behind
+        the leader they are, so the file forms without crossings.
+        """
+        pl = self.scenario.planner
+        self.heading = _horizontal_unit(target - x[self.leader], self.heading)
+        if not (
+            pl.reshape and self.obstacles.count and self.scenario.mission.kind != "aggregation"
+        ):
+            return self.slots, self.desired
+        _, dist = nearest_points(x[self.active], self.obstacles)
+        if dist.size and float(dist.min()) < pl.reshape_range:
+            self.clear_for = 0
+            if not self.single_file or self.file_order[0] != self.leader:
+                self._start_file(x)
+        elif self.single_file:
+            self.clear_for += 1
+            if self.clear_for >= pl.reshape_hold:
+                self.single_file = False
+        if not self.single_file:
+            return self.slots, self.desired
+        self.trail.append(target.copy())
+        slots = np.zeros((self.n, 3))
+        ranks = np.arange(self.file_order.size) * self.scenario.swarm.spacing
+        slots[self.file_order] = _along_trail(np.asarray(self.trail), ranks, self.file_heading)
+        return slots, desired_distances(slots)
+
+    def _start_file(self, x: np.ndarray) -> None:
+        behind = -(x - x[self.leader]) @ self.heading
+        behind[self.leader] = -np.inf
+        order = np.argsort(behind, kind="stable")
+        self.file_order = order[self.active[order]]
+        self.file_heading = self.heading.copy()
+        self.trail = [x[self.leader].copy()]
+        self.single_file = True
+
+    # ------------------------------------------------------------------ step
+
+    def step(self, positions: np.ndarray) -> PlannerStep:
+        """Compute x(k+1) from x(k) (N, 3) and advance the iteration counter."""
+        x = np.asarray(positions, dtype=float)
+        k = self.iteration
+        faults = self.scenario.faults
+        if faults.leader_loss_iteration is not None and k == faults.leader_loss_iteration:
+            self.lose_agent(self.leader, x)
+        # A random switch that falls due while the swarm flies single file waits
+        # until the file dissolves: handing the lead to an agent in the middle of
+        # a narrow passage would turn the file around inside it.
+        due = leader.switch_due(k, self.scenario.leader.switch_every)
+        self.switch_pending |= due and not self._goal_reached(x)
+        if self.switch_pending and not self.single_file:
+            self.switch_pending = False
+            self._hand_over(leader.random_successor(self.rng, self.leader, self.active), x)
+
+        adj = topology.adjacency(x, self.scenario.swarm.comm_range, self.active)
+        push_agents, push_obstacles = self._repulsion(x)
+        push = repulsion.clip_norm(push_agents + push_obstacles, self.eps_r)
+        target = self._leader_target(x, push_obstacles)
+        slots, desired = self._update_pattern(x, target)
+        kind = self.scenario.mission.kind
+
+        if kind == "aggregation":
+            wanted = consensus.aggregation_step(x, adj, self.leader, target)
+        elif self.method == "consensus":
+            wanted = consensus.formation_consensus_step(
+                x, slots, adj, self.leader, target, gain=self.step_size
+            )
+        else:
+            pl = self.scenario.planner
+            lam = self._paper_lambda(x, desired, adj)[:, None]
+            unit = pl.potential_unit or self.scenario.swarm.spacing
+            wanted = x + lam * newton.attraction_step(x, desired, adj, pl.saturation, unit)
+            if pl.flatten:
+                zeta = newton.distance_error(x, desired, adj) / self.scenario.swarm.spacing
+                onset = np.exp(-((zeta / PLANE_ONSET) ** 2))
+                wanted[:, 2] += onset * newton.plane_step(x, slots, adj)
+            push = lam * push  # eq 15 scales both terms by lambda
+        steps = repulsion.prioritised_step(wanted - x, push, self.max_step)
+        steps[self.leader] = repulsion.clip_norm(target - x[self.leader], self.max_step)
+        steps[~self.active] = 0.0  # a lost vehicle no longer follows the plan (eq 2)
+        nxt = self._safety_filter(x + steps)
+        self.iteration += 1
+        return PlannerStep(
+            positions=x + repulsion.clip_norm(nxt - x, self.max_step),
+            leader=self.leader,
+            leader_target=target,
+            links=int(adj.sum() // 2),
+            connected=topology.is_connected(adj, self.active),
+            single_file=self.single_file,
+        )
+
+    def _safety_filter(self, x: np.ndarray) -> np.ndarray:
+        """Keep waypoints at least the safety distance from obstacles and each other.
+
+        The others make room for the leader; only a goal-seeking leader is moved
+        out of obstacles' margins (a path-following leader flies its path exactly).
+        """
+        movable = self.active.copy()
+        movable[self.leader] = False
+        safety = self.scenario.swarm.safety_distance
+        x = repulsion.separate(x, safety, movable=movable, active=self.active)
+        if self.scenario.mission.kind not in RELATIVE_HANDOVER:
+            movable[self.leader] = self.active[self.leader]  # it flies its own way round
+        return push_out(x, self.obstacles, safety, movable)
+
+    def _repulsion(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Delta x_r (N, 3) from other agents and from obstacles."""
+        agents = repulsion.agent_repulsion(
+            x, self.eps_r, active=self.active, newton=self.method == "paper", **self.rep
+        )
+        if not self.obstacles.count:
+            return agents, np.zeros_like(x)
+        surface, dist = nearest_points(x, self.obstacles)
+        return agents, repulsion.obstacle_repulsion(x, surface, dist, self.eps_obstacle, **self.rep)
+
+    def _paper_lambda(self, x: np.ndarray, desired: np.ndarray, adj: np.ndarray) -> np.ndarray:
+        """lambda_i: fixed, or adaptive (eq 19-21)."""
+        pl = self.scenario.planner
+        if not pl.adaptive:
+            return np.full(self.n, self.step_size)
+        zeta = newton.distance_error(x, desired, adj)
+        prev = zeta if self.zeta_prev is None else self.zeta_prev
+        self.zeta_prev = zeta
+        return newton.adaptive_step(self.step_size, zeta, prev, exponent_limit=pl.adaptive_limit)
+
+
+def _horizontal_unit(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    h = np.array([v[0], v[1], 0.0])
+    norm = np.linalg.norm(h)
+    return h / norm if norm > 1e-9 else fallback
+
+
+def _along_trail(trail: np.ndarray, arc: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """Points (R, 3) at arc lengths `arc` (R,) back along `trail` (T, 3, oldest first)
+    from its newest point; beyond its oldest point the trail is extended
+    straight back along -heading."""
+    back = trail[::-1]
+    seg = np.linalg.norm(np.diff(back, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    out = np.empty((arc.size, 3))
+    for axis in range(3):
+        out[:, axis] = np.interp(arc, cum, back[:, axis])
+    beyond = arc > cum[-1]
+    out[beyond] = back[-1] - (arc[beyond] - cum[-1])[:, None] * heading
+    return out

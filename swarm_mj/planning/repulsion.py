@@ -1,0 +1,139 @@
+"""Repulsion from other agents and from obstacles (eq 14-18).
+
+Eq 17 as printed subtracts a scalar from a vector; we read it (PAPER-NOTES.md)
+as a magnitude along the repulsion direction,
+
+    |R_bar|(r) = gain * (f(r) - f(eps_r)),   f(r) = 1 / ((1 + (r / C_r)^mu) r^2),
+
+for r < eps_r and zero beyond, so the push fades continuously to zero at the
+repulsion range eps_r. `gain` (m^3) turns f (1/m^2) into a step in metres.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm_mj.planning.newton import newton_direction, pair_directions
+
+# Distances below this are treated as this (m): keeps f finite at contact.
+_MIN_RANGE = 1e-3
+
+
+def repulsion_magnitude(
+    r: np.ndarray, eps_r: float, *, gain: float, c_r: float, mu: float
+) -> np.ndarray:
+    """Step length (m) pushed at distance r (m): positive inside eps_r, zero outside."""
+    r = np.maximum(np.asarray(r, dtype=float), _MIN_RANGE)
+
+    def f(x):
+        return 1.0 / ((1.0 + (x / c_r) ** mu) * x**2)
+
+    return np.where(r < eps_r, gain * (f(r) - f(eps_r)), 0.0)
+
+
+def agent_repulsion(
+    positions: np.ndarray,
+    eps_r: float,
+    *,
+    gain: float,
+    c_r: float,
+    mu: float,
+    active: np.ndarray | None = None,
+    newton: bool = False,
+) -> np.ndarray:
+    """Delta x_r (eq 16) from all other agents within eps_r, (N, 3).
+
+    Proximity is sensed, not communicated, so every agent within range counts,
+    neighbour or not. `newton=True` uses the paper's direction
+    R_ij = +J^-1 F(x_i - x_j) (eq 18); otherwise the radial direction.
+    """
+    unit, dist = pair_directions(positions)
+    if newton:
+        y = dist[..., None] * unit
+        direction = -newton_direction(y)
+        norm = np.linalg.norm(direction, axis=-1, keepdims=True)
+        unit = np.where(norm > 1e-12, direction / np.maximum(norm, 1e-12), unit)
+    mag = repulsion_magnitude(dist, eps_r, gain=gain, c_r=c_r, mu=mu)
+    np.fill_diagonal(mag, 0.0)
+    if active is not None:
+        mag = mag * (active[:, None] & active[None, :])
+    return np.einsum("ij,ijk->ik", mag, unit)
+
+
+def obstacle_repulsion(
+    positions: np.ndarray,
+    surface: np.ndarray,
+    signed_distance: np.ndarray,
+    eps_r: float,
+    *,
+    gain: float,
+    c_r: float,
+    mu: float,
+) -> np.ndarray:
+    """Push (N, 3) away from every obstacle surface within eps_r.
+
+    `surface` (N, M, 3) and `signed_distance` (N, M) come from
+    `obstacles.nearest_points`; inside an obstacle the push points out through
+    the nearest face at full strength.
+    """
+    if surface.shape[1] == 0:
+        return np.zeros_like(positions)
+    away = positions[:, None, :] - surface
+    norm = np.linalg.norm(away, axis=-1, keepdims=True)
+    unit = away / np.maximum(norm, 1e-12)
+    unit = np.where(signed_distance[..., None] < 0.0, -unit, unit)
+    mag = repulsion_magnitude(np.maximum(signed_distance, 0.0), eps_r, gain=gain, c_r=c_r, mu=mu)
+    return np.einsum("ij,ijk->ik", mag, unit)
+
+
+def clip_norm(steps: np.ndarray, limit: float | np.ndarray | None) -> np.ndarray:
+    """Scale each row of `steps` (N, 3) down to at most `limit` metres (None: unbounded)."""
+    if limit is None:
+        return steps
+    norm = np.linalg.norm(steps, axis=-1, keepdims=True)
+    limit = np.asarray(limit, dtype=float).reshape(-1, 1) if np.ndim(limit) else limit
+    return steps * np.minimum(1.0, limit / np.maximum(norm, 1e-12))
+
+
+def prioritised_step(attraction: np.ndarray, push: np.ndarray, limit: float | None) -> np.ndarray:
+    """Combine attraction and repulsion steps (N, 3) within a speed bound.
+
+    Repulsion gets the budget first and attraction the rest, so that near an
+    obstacle or another agent the push always wins: the net motion towards it
+    is at most limit - 2 |push|. Unbounded when `limit` is None.
+    """
+    if limit is None:
+        return attraction + push
+    push = clip_norm(push, limit)
+    budget = limit - np.linalg.norm(push, axis=-1)
+    return push + clip_norm(attraction, budget)
+
+
+def separate(
+    positions: np.ndarray,
+    min_distance: float,
+    *,
+    movable: np.ndarray,
+    active: np.ndarray | None = None,
+    passes: int = 30,
+) -> np.ndarray:
+    """Safety filter: move pairs closer than `min_distance` (m) apart, (N, 3).
+
+    Each pass moves both agents of a violating pair away from each other by
+    half the deficit (the whole deficit if the other one may not move). A few
+    Jacobi passes resolve the small overlaps that repulsion leaves.
+    """
+    x = positions.copy()
+    both = np.ones(x.shape[0], dtype=bool) if active is None else active
+    for _ in range(passes):
+        unit, dist = pair_directions(x)
+        deficit = np.where(
+            (dist < min_distance) & both[:, None] & both[None, :], min_distance - dist, 0.0
+        )
+        np.fill_diagonal(deficit, 0.0)
+        if not deficit.any():
+            break
+        # i moves alone when j cannot, half when both can, not at all if i cannot.
+        share = np.where(movable[None, :], 0.5, 1.0) * movable[:, None]
+        x += np.einsum("ij,ijk->ik", deficit * share, unit)
+    return x

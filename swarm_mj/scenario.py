@@ -1,0 +1,617 @@
+"""Scenarios: TOML files loaded and validated into frozen dataclasses.
+
+A scenario is a built-in name (`swarm-mj list`) or a path to a TOML file.
+Dotted overrides (`swarm.agents=6`) are applied to the raw table before
+validation, the same way from the CLI (`--set`) and from Python.
+Every problem raises `ScenarioError` with one line naming the file, the field
+and what is wrong.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import tomllib
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from swarm_mj.paths import scenarios_dir
+from swarm_mj.planning.formations import PATTERNS
+from swarm_mj.planning.trajectories import TRAJECTORIES
+
+MISSIONS = ("formation", "aggregation", "tracking", "goal")
+METHODS = ("consensus", "paper")
+OBSTACLE_KINDS = ("box", "cylinder")
+
+Vec3 = tuple[float, float, float]
+
+
+class ScenarioError(ValueError):
+    """A scenario file, override or CLI value is invalid. The message is one line."""
+
+
+# --------------------------------------------------------------------------- dataclasses
+
+
+@dataclass(frozen=True)
+class SwarmSpec:
+    agents: int
+    formation: str = "square"
+    spacing: float = 2.0  # m, between neighbouring slots (the paper's d_ij)
+    offsets: tuple[Vec3, ...] | None = None  # m, explicit slots for formation = "offsets"
+    columns: int | None = None  # grid columns (formation = "grid")
+    comm_range: float = 6.0  # m
+    safety_distance: float = 0.5  # m, minimum centre-to-centre distance kept
+    start: str | tuple[Vec3, ...] = "random"
+    start_box: tuple[Vec3, Vec3] = ((-4.0, -4.0, 1.0), (4.0, 4.0, 3.0))  # m, corners
+    vehicle: str = "crazyflie"  # built-in vehicle name or MJCF path
+
+
+@dataclass(frozen=True)
+class LeaderSpec:
+    id: int = 0
+    switch_every: int = 0  # iterations between random switches; 0 = fixed leader
+
+
+@dataclass(frozen=True)
+class MissionSpec:
+    kind: str = "formation"
+    trajectory: str | None = None  # tracking only
+    start: Vec3 | None = None  # m; tracking path start (default: the leader's start)
+    end: Vec3 | None = None  # m; tracking path end
+    amplitude: float = 1.0  # m, lateral amplitude of sawtooth / sinusoidal paths
+    period: float = 10.0  # s, of sawtooth / sinusoidal paths
+    goal: Vec3 | None = None  # m; goal / aggregation point, optional formation goal
+    speed: float = 0.5  # m/s, of the tracking reference or of a goal-seeking leader
+    tolerance: float = 0.1  # m, leader distance that counts as goal reached
+    radius: float | None = None  # m, aggregation: every agent within it of the goal
+
+
+@dataclass(frozen=True)
+class PlannerSpec:
+    method: str = "consensus"
+    dt: float = 0.1  # s per iteration
+    step: float | None = None  # consensus gain / paper lambda (or p when adaptive)
+    adaptive: bool = False  # paper: adaptive step (eq 19-21)
+    adaptive_limit: float = 0.5  # bound on the exponent of eq 20
+    saturation: float = 0.5  # m, paper: Newton terms shrink linearly within this (0 = eq 10)
+    potential_unit: float | None = None  # m, paper: unit of the polynomial (default spacing)
+    flatten: bool = True  # paper: impose the pattern's plane once the shape is nearly formed
+    max_speed: float | None = None  # m/s; unbounded when unset, as in the paper
+    repulsion_range: float | None = None  # m, eps_r of eq 17 (default 2 x safety_distance)
+    repulsion_gain: float = 0.05  # m^3, scale of eq 17
+    repulsion_cr: float = 1.0  # m, C_r of eq 17
+    repulsion_mu: float = 2.0  # mu of eq 17
+    obstacle_range: float | None = None  # m, obstacle repulsion range (default repulsion_range)
+    reshape: bool = True  # fly single file while obstacles are near (time-varying pattern)
+    reshape_range: float = 3.0  # m, obstacle distance that triggers the single file
+    reshape_hold: int = 10  # iterations clear of obstacles before the pattern is restored
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    kind: str
+    center: Vec3  # m
+    size: Vec3 | None = None  # m, full edge lengths (box)
+    radius: float | None = None  # m (cylinder)
+    height: float | None = None  # m (cylinder)
+    name: str | None = None
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    leader_loss_iteration: int | None = None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    iterations: int
+    swarm: SwarmSpec
+    seed: int = 0
+    description: str = ""
+    leader: LeaderSpec = LeaderSpec()
+    mission: MissionSpec = MissionSpec()
+    planner: PlannerSpec = PlannerSpec()
+    obstacles: tuple[Obstacle, ...] = ()
+    faults: FaultSpec = FaultSpec()
+    source: str = ""  # where it was loaded from (not part of the physics)
+
+    @property
+    def agents(self) -> int:
+        return self.swarm.agents
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fully resolved scenario, JSON-ready (tuples become lists)."""
+        return _jsonable(dataclasses.asdict(self))
+
+    def replace(self, **changes: Any) -> Scenario:
+        return dataclasses.replace(self, **changes)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+# --------------------------------------------------------------------------- field parsers
+
+
+class _Check:
+    """Parses one raw TOML value; raises ValueError with a short reason."""
+
+    def __init__(self, parse: Callable[[Any], Any], describe: str):
+        self.parse = parse
+        self.describe = describe
+
+
+def _number(value: Any, *, integer: bool) -> float | int:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        kind = "an integer" if integer else "a number"
+        raise ValueError(f"expected {kind}, got {_show(value)}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"must be finite, got {value}")
+    if integer:
+        if isinstance(value, float):
+            if not value.is_integer():
+                raise ValueError(f"expected an integer, got {value}")
+            value = int(value)
+        return int(value)
+    return float(value)
+
+
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def integer(lo: int | None = None, hi: int | None = None) -> _Check:
+    def parse(v):
+        n = _number(v, integer=True)
+        if lo is not None and n < lo:
+            raise ValueError(f"must be >= {lo}, got {n}")
+        if hi is not None and n > hi:
+            raise ValueError(f"must be <= {hi}, got {n}")
+        return n
+
+    return _Check(parse, "integer")
+
+
+def real(lo: float | None = None, hi: float | None = None, *, positive: bool = False) -> _Check:
+    def parse(v):
+        x = _number(v, integer=False)
+        if positive and x <= 0:
+            raise ValueError(f"must be > 0, got {x:g}")
+        if lo is not None and x < lo:
+            raise ValueError(f"must be >= {lo:g}, got {x:g}")
+        if hi is not None and x > hi:
+            raise ValueError(f"must be <= {hi:g}, got {x:g}")
+        return x
+
+    return _Check(parse, "number")
+
+
+def boolean() -> _Check:
+    def parse(v):
+        if not isinstance(v, bool):
+            raise ValueError(f"expected true or false, got {_show(v)}")
+        return v
+
+    return _Check(parse, "boolean")
+
+
+def text() -> _Check:
+    def parse(v):
+        if not isinstance(v, str):
+            raise ValueError(f"expected a string, got {_show(v)}")
+        return v
+
+    return _Check(parse, "string")
+
+
+def choice(options: Iterable[str]) -> _Check:
+    options = tuple(options)
+
+    def parse(v):
+        if not isinstance(v, str):
+            raise ValueError(f"expected one of {', '.join(options)}, got {_show(v)}")
+        if v not in options:
+            hint = difflib.get_close_matches(v, options, n=1)
+            extra = f" (did you mean {hint[0]!r}?)" if hint else ""
+            raise ValueError(f"{v!r} is not one of {', '.join(options)}{extra}")
+        return v
+
+    return _Check(parse, "choice")
+
+
+def vec3(*, positive: bool = False) -> _Check:
+    def parse(v):
+        if not isinstance(v, (list, tuple)) or len(v) != 3:
+            raise ValueError(f"expected 3 numbers [x, y, z], got {_show(v)}")
+        out = tuple(_number(x, integer=False) for x in v)
+        if positive and min(out) <= 0:
+            raise ValueError(f"every component must be > 0, got {list(out)}")
+        return out
+
+    return _Check(parse, "vector")
+
+
+def vec3_list() -> _Check:
+    one = vec3()
+
+    def parse(v):
+        if not isinstance(v, (list, tuple)) or not v:
+            raise ValueError(f"expected a list of [x, y, z] positions, got {_show(v)}")
+        out = []
+        for i, row in enumerate(v):
+            try:
+                out.append(one.parse(row))
+            except ValueError as exc:
+                raise ValueError(f"row {i}: {exc}") from None
+        return tuple(out)
+
+    return _Check(parse, "positions")
+
+
+def start_value() -> _Check:
+    rows = vec3_list()
+
+    def parse(v):
+        if isinstance(v, str):
+            if v != "random":
+                raise ValueError(f'expected "random" or a list of positions, got {v!r}')
+            return v
+        return rows.parse(v)
+
+    return _Check(parse, "start")
+
+
+def box_corners() -> _Check:
+    one = vec3()
+
+    def parse(v):
+        if not isinstance(v, (list, tuple)) or len(v) != 2:
+            raise ValueError(
+                f"expected [[x, y, z], [x, y, z]] (low and high corners), got {_show(v)}"
+            )
+        lo, hi = one.parse(v[0]), one.parse(v[1])
+        if any(h <= lo_ for lo_, h in zip(lo, hi, strict=True)):
+            raise ValueError(
+                f"high corner {list(hi)} must exceed low corner {list(lo)} in x, y and z"
+            )
+        return (lo, hi)
+
+    return _Check(parse, "box")
+
+
+# Tables and their fields. Ranges reject the absurd, not the unusual.
+TOP = {
+    "name": text(),
+    "description": text(),
+    "seed": integer(0, 2**63 - 1),
+    "iterations": integer(1, 10_000_000),
+}
+TABLES: dict[str, dict[str, _Check]] = {
+    "swarm": {
+        "agents": integer(2, 100_000),
+        "formation": choice(PATTERNS),
+        "spacing": real(positive=True, hi=1e4),
+        "offsets": vec3_list(),
+        "columns": integer(1, 100_000),
+        "comm_range": real(positive=True, hi=1e6),
+        "safety_distance": real(positive=True, hi=1e4),
+        "start": start_value(),
+        "start_box": box_corners(),
+        "vehicle": text(),
+    },
+    "leader": {"id": integer(0), "switch_every": integer(0, 10_000_000)},
+    "mission": {
+        "kind": choice(MISSIONS),
+        "trajectory": choice(TRAJECTORIES),
+        "start": vec3(),
+        "end": vec3(),
+        "amplitude": real(lo=0.0, hi=1e5),
+        "period": real(positive=True, hi=1e7),
+        "goal": vec3(),
+        "speed": real(positive=True, hi=1e3),
+        "tolerance": real(positive=True, hi=1e5),
+        "radius": real(positive=True, hi=1e6),
+    },
+    "planner": {
+        "method": choice(METHODS),
+        "dt": real(positive=True, hi=100.0),
+        "step": real(positive=True, hi=100.0),
+        "adaptive": boolean(),
+        "adaptive_limit": real(lo=0.0, hi=10.0),
+        "saturation": real(lo=0.0, hi=1e4),
+        "potential_unit": real(positive=True, hi=1e4),
+        "flatten": boolean(),
+        "max_speed": real(positive=True, hi=1e3),
+        "repulsion_range": real(positive=True, hi=1e4),
+        "repulsion_gain": real(lo=0.0, hi=1e6),
+        "repulsion_cr": real(positive=True, hi=1e4),
+        "repulsion_mu": real(positive=True, hi=100.0),
+        "obstacle_range": real(positive=True, hi=1e4),
+        "reshape": boolean(),
+        "reshape_range": real(positive=True, hi=1e4),
+        "reshape_hold": integer(0, 1_000_000),
+    },
+    "faults": {"leader_loss_iteration": integer(0)},
+}
+OBSTACLE = {
+    "kind": choice(OBSTACLE_KINDS),
+    "name": text(),
+    "center": vec3(),
+    "size": vec3(positive=True),
+    "radius": real(positive=True, hi=1e5),
+    "height": real(positive=True, hi=1e5),
+}
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def builtin_scenarios() -> list[str]:
+    """Names of the built-in scenarios."""
+    return sorted(p.stem for p in scenarios_dir().glob("*.toml"))
+
+
+def resolve_path(name_or_path: str | Path) -> Path:
+    """The TOML file of a built-in name or a user path."""
+    text_ = str(name_or_path)
+    builtin = scenarios_dir() / f"{text_}.toml"
+    if builtin.is_file():
+        return builtin
+    path = Path(text_).expanduser()
+    if path.is_file():
+        return path
+    if path.exists():
+        raise ScenarioError(f"{path}: not a file")
+    names = builtin_scenarios()
+    hint = difflib.get_close_matches(text_, names, n=1)
+    extra = f" (did you mean {hint[0]!r}?)" if hint else ""
+    raise ScenarioError(
+        f"{text_}: no such scenario file or built-in scenario{extra}; built-ins: {', '.join(names)}"
+    )
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc.strerror}") from None
+    try:
+        content = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    try:
+        return tomllib.loads(content)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+
+
+def load_scenario(
+    name_or_path: str | Path,
+    overrides: Mapping[str, Any] | Iterable[str] | None = None,
+) -> Scenario:
+    """Load, override and validate a scenario.
+
+    `overrides` is a mapping {"swarm.agents": 6} or strings "swarm.agents=6"
+    (the value is read as a TOML value, or as a plain string if it is not one).
+    """
+    path = resolve_path(name_or_path)
+    raw = read_toml(path)
+    label = str(path) if path.parent != scenarios_dir() else f"{path.stem} (built-in)"
+    apply_overrides(raw, parse_overrides(overrides), label)
+    return from_dict(raw, source=label)
+
+
+def parse_overrides(overrides: Mapping[str, Any] | Iterable[str] | None) -> dict[str, Any]:
+    """{'swarm.agents': 6} from a mapping or from 'KEY=VALUE' strings."""
+    if overrides is None:
+        return {}
+    if isinstance(overrides, Mapping):
+        return dict(overrides)
+    out: dict[str, Any] = {}
+    for item in overrides:
+        if "=" not in item:
+            raise ScenarioError(f"--set {item}: expected KEY=VALUE, e.g. swarm.agents=6")
+        key, value = item.split("=", 1)
+        out[key.strip()] = parse_value(value.strip())
+    return out
+
+
+def parse_value(text_: str) -> Any:
+    """A TOML value ('6', '2.5', 'true', '[1, 2, 3]', '"x"'), else the plain string."""
+    try:
+        return tomllib.loads(f"v = {text_}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text_
+
+
+def apply_overrides(raw: dict[str, Any], overrides: Mapping[str, Any], label: str) -> None:
+    """Set dotted keys in the raw table, checking that each key exists."""
+    for key, value in overrides.items():
+        parts = key.split(".")
+        if len(parts) == 1:
+            _check_key(parts[0], TOP, label, "")
+            raw[parts[0]] = value
+        elif len(parts) == 2:
+            table, field = parts
+            if table not in TABLES:
+                _unknown(table, TABLES, label, "", what="table")
+            _check_key(field, TABLES[table], label, table)
+            section = raw.setdefault(table, {})
+            if not isinstance(section, dict):
+                raise ScenarioError(f"{label}: {table}: expected a table")
+            section[field] = value
+        else:
+            raise ScenarioError(f"{label}: override {key!r}: expected KEY or TABLE.KEY")
+
+
+def _check_key(key: str, known: Mapping[str, Any], label: str, table: str) -> None:
+    if key not in known:
+        _unknown(key, known, label, table)
+
+
+def _unknown(key: str, known: Iterable[str], label: str, table: str, what: str = "key") -> None:
+    where = f"{table}.{key}" if table else key
+    hint = difflib.get_close_matches(key, list(known), n=1)
+    extra = f" (did you mean {hint[0]!r}?)" if hint else ""
+    raise ScenarioError(f"{label}: {where}: unknown {what}{extra}")
+
+
+def _parse_table(
+    raw: Mapping[str, Any], fields: Mapping[str, _Check], label: str, table: str
+) -> dict[str, Any]:
+    out = {}
+    for key, value in raw.items():
+        if key not in fields:
+            _unknown(key, fields, label, table)
+        try:
+            out[key] = fields[key].parse(value)
+        except ValueError as exc:
+            where = f"{table}.{key}" if table else key
+            raise ScenarioError(f"{label}: {where}: {exc}") from None
+    return out
+
+
+def _fail(label: str, field: str, message: str) -> None:
+    raise ScenarioError(f"{label}: {field}: {message}")
+
+
+def from_dict(raw: Mapping[str, Any], *, source: str = "<dict>") -> Scenario:
+    """Validate a raw scenario table into a `Scenario`."""
+    label = source
+    top_raw = {k: v for k, v in raw.items() if k not in TABLES and k != "obstacles"}
+    top = _parse_table(top_raw, TOP, label, "")
+    for key in ("name", "iterations"):
+        if key not in top:
+            _fail(label, key, "missing (required)")
+    sections = {}
+    for table, fields in TABLES.items():
+        value = raw.get(table, {})
+        if not isinstance(value, dict):
+            _fail(label, table, f"expected a table [{table}], got {_show(value)}")
+        sections[table] = _parse_table(value, fields, label, table)
+    if "agents" not in sections["swarm"]:
+        _fail(label, "swarm.agents", "missing (required)")
+
+    obstacles_raw = raw.get("obstacles", [])
+    if not isinstance(obstacles_raw, list):
+        _fail(label, "obstacles", "expected [[obstacles]] tables")
+    obstacles = []
+    for i, item in enumerate(obstacles_raw):
+        where = f"obstacles[{i}]"
+        if not isinstance(item, dict):
+            _fail(label, where, "expected a table")
+        fields = _parse_table(item, OBSTACLE, label, where)
+        obstacles.append(_obstacle(fields, label, where))
+
+    swarm = SwarmSpec(**sections["swarm"])
+    scenario = Scenario(
+        name=top["name"],
+        iterations=top["iterations"],
+        seed=top.get("seed", 0),
+        description=top.get("description", ""),
+        swarm=swarm,
+        leader=LeaderSpec(**sections["leader"]),
+        mission=MissionSpec(**sections["mission"]),
+        planner=PlannerSpec(**sections["planner"]),
+        obstacles=tuple(obstacles),
+        faults=FaultSpec(**sections["faults"]),
+        source=source,
+    )
+    _cross_check(scenario, label)
+    return scenario
+
+
+def _obstacle(fields: dict[str, Any], label: str, where: str) -> Obstacle:
+    if "kind" not in fields:
+        _fail(label, f"{where}.kind", f"missing (one of {', '.join(OBSTACLE_KINDS)})")
+    if "center" not in fields:
+        _fail(label, f"{where}.center", "missing (required)")
+    needed = {"box": ("size",), "cylinder": ("radius", "height")}[fields["kind"]]
+    unused = {"box": ("radius", "height"), "cylinder": ("size",)}[fields["kind"]]
+    for key in needed:
+        if key not in fields:
+            _fail(label, f"{where}.{key}", f"missing (required for a {fields['kind']})")
+    for key in unused:
+        if key in fields:
+            _fail(label, f"{where}.{key}", f"not used by a {fields['kind']}")
+    return Obstacle(**fields)
+
+
+def _cross_check(s: Scenario, label: str) -> None:
+    """Checks that involve more than one field."""
+    n = s.swarm.agents
+    sw, ms, pl = s.swarm, s.mission, s.planner
+    if s.leader.id >= n:
+        _fail(label, "leader.id", f"must be < swarm.agents ({n}), got {s.leader.id}")
+    if sw.formation == "offsets":
+        if sw.offsets is None:
+            _fail(label, "swarm.offsets", 'required when swarm.formation = "offsets"')
+        if len(sw.offsets) != n:
+            _fail(
+                label, "swarm.offsets", f"expected {n} rows (one per agent), got {len(sw.offsets)}"
+            )
+    elif sw.offsets is not None:
+        _fail(label, "swarm.offsets", 'only used with swarm.formation = "offsets"')
+    if sw.formation == "none" and ms.kind != "aggregation":
+        _fail(label, "swarm.formation", '"none" is only valid for mission.kind = "aggregation"')
+    if sw.formation == "offsets":
+        import numpy as np
+
+        from swarm_mj.planning.formations import desired_distances, pattern_offsets
+
+        d = desired_distances(
+            pattern_offsets("offsets", n, sw.spacing, offsets=np.array(sw.offsets))
+        )
+        np.fill_diagonal(d, np.inf)
+        if d.min() < sw.safety_distance:
+            _fail(
+                label,
+                "swarm.offsets",
+                f"two slots are {d.min():.3g} m apart, closer than "
+                f"swarm.safety_distance ({sw.safety_distance:g} m)",
+            )
+    elif sw.formation != "none" and sw.spacing < sw.safety_distance:
+        _fail(
+            label,
+            "swarm.spacing",
+            f"{sw.spacing:g} m is less than swarm.safety_distance "
+            f"({sw.safety_distance:g} m): the formation would violate it",
+        )
+    if isinstance(sw.start, tuple) and len(sw.start) != n:
+        _fail(label, "swarm.start", f"expected {n} positions (one per agent), got {len(sw.start)}")
+    if ms.kind == "tracking":
+        if ms.trajectory is None:
+            _fail(label, "mission.trajectory", 'required for mission.kind = "tracking"')
+        if ms.end is None:
+            _fail(label, "mission.end", 'required for mission.kind = "tracking"')
+    elif ms.trajectory is not None:
+        _fail(label, "mission.trajectory", 'only used with mission.kind = "tracking"')
+    if ms.kind in ("goal", "aggregation") and ms.goal is None:
+        _fail(label, "mission.goal", f'required for mission.kind = "{ms.kind}"')
+    if pl.method == "consensus" and pl.step is not None and pl.step > 1.0:
+        _fail(label, "planner.step", f"the consensus gain must be in (0, 1], got {pl.step:g}")
+    if pl.repulsion_range is not None and pl.repulsion_range < sw.safety_distance:
+        _fail(
+            label,
+            "planner.repulsion_range",
+            f"{pl.repulsion_range:g} m is less than "
+            f"swarm.safety_distance ({sw.safety_distance:g} m)",
+        )
+    loss = s.faults.leader_loss_iteration
+    if loss is not None and loss >= s.iterations:
+        _fail(
+            label,
+            "faults.leader_loss_iteration",
+            f"must be < iterations ({s.iterations}), got {loss}",
+        )

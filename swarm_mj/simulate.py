@@ -1,0 +1,212 @@
+"""Running a scenario: the ideal (integrator) model, and the result it returns."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm_mj import metrics as m
+from swarm_mj.paths import vehicle_path
+from swarm_mj.planning.planner import Planner, obstacle_set
+from swarm_mj.planning.trajectories import duration
+from swarm_mj.scenario import Scenario, ScenarioError, load_scenario
+from swarm_mj.start import initial_positions
+
+MODELS = ("ideal",)
+
+# Independent random streams, by purpose, so adding one never shifts another.
+STREAM_START, STREAM_LEADER = 0, 1
+_STREAMS = 4
+
+
+def random_streams(seed: int) -> list[np.random.Generator]:
+    return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(_STREAMS)]
+
+
+@dataclass
+class Result:
+    """A finished run: the scenario, its metrics (JSON-ready) and the recorded trajectory."""
+
+    scenario: Scenario
+    model: str
+    metrics: dict[str, Any]
+    trajectory: dict[str, np.ndarray] = field(repr=False)
+
+    def save(self, out_dir: str | Path, *, force: bool = False) -> Path:
+        """Write `metrics.json` and `trajectory.npz` into `out_dir`.
+
+        Written into a temporary folder beside it and moved into place when
+        complete, so an interrupted save leaves nothing half-written. An existing
+        folder is replaced only with `force`.
+        """
+        out = Path(out_dir)
+        if out.exists() and not force:
+            raise FileExistsError(f"{out}: already exists (use --force to replace it)")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+        try:
+            (tmp / "metrics.json").write_text(json.dumps(self.metrics, indent=2) + "\n")
+            np.savez_compressed(tmp / "trajectory.npz", **self.trajectory)
+            if out.exists():
+                shutil.rmtree(out)
+            os.replace(tmp, out)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return out
+
+
+def _vehicle_radius(scenario: Scenario) -> float:
+    from swarm_mj.vehicle import collision_radius
+
+    path = vehicle_path(scenario.swarm.vehicle)
+    if not path.is_file():
+        raise ScenarioError(
+            f"{scenario.source}: swarm.vehicle: no such vehicle or MJCF file: {path}"
+        )
+    try:
+        return collision_radius(str(path.resolve()))
+    except ValueError as exc:
+        raise ScenarioError(f"{scenario.source}: swarm.vehicle: {exc}") from None
+
+
+def simulate(
+    scenario: Scenario | str | Path,
+    model: str = "ideal",
+    *,
+    seed: int | None = None,
+    overrides: dict[str, Any] | list[str] | None = None,
+) -> Result:
+    """Run a scenario and return its `Result`.
+
+    `scenario` is a `Scenario`, a built-in name or a TOML path; `overrides` are
+    dotted keys applied when loading by name or path; `seed` replaces the
+    scenario's seed.
+    """
+    t_setup = time.perf_counter()
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario, overrides)
+    elif overrides:
+        raise ValueError("overrides apply when loading: pass a name or path, or use load_scenario")
+    if seed is not None:
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ScenarioError(f"seed: expected a non-negative integer, got {seed!r}")
+        scenario = scenario.replace(seed=seed)
+    if model not in MODELS:
+        raise ScenarioError(f"model: {model!r} is not one of {', '.join(MODELS)}")
+
+    radius = _vehicle_radius(scenario)
+    streams = random_streams(scenario.seed)
+    x = initial_positions(scenario, streams[STREAM_START], radius)
+    planner = Planner(scenario, x, streams[STREAM_LEADER])
+    k_total, n = scenario.iterations, scenario.agents
+    positions = np.empty((k_total + 1, n, 3))
+    active = np.empty((k_total + 1, n), dtype=bool)
+    leaders = np.empty(k_total, dtype=np.int64)
+    targets = np.empty((k_total, 3))
+    connected = np.empty(k_total, dtype=bool)
+    links = np.empty(k_total, dtype=np.int64)
+    single_file = np.empty(k_total, dtype=bool)
+    positions[0], active[0] = x, planner.active
+    setup_s = time.perf_counter() - t_setup
+
+    t_loop = time.perf_counter()
+    for k in range(k_total):
+        out = planner.step(positions[k])
+        positions[k + 1] = out.positions
+        active[k + 1] = planner.active
+        leaders[k], targets[k] = out.leader, out.leader_target
+        connected[k], links[k], single_file[k] = out.connected, out.links, out.single_file
+    wall_s = time.perf_counter() - t_loop
+
+    trajectory = {
+        "time_s": np.arange(k_total + 1) * scenario.planner.dt,
+        "positions": positions,
+        "active": active,
+        "leader": leaders,
+        "leader_target": targets,
+        "connected": connected,
+        "links": links,
+        "single_file": single_file,
+        "slots": planner.slots,
+    }
+    metrics = score(scenario, model, planner, trajectory, radius)
+    metrics.update(setup_time_s=setup_s, wall_time_s=wall_s)
+    return Result(scenario=scenario, model=model, metrics=metrics, trajectory=trajectory)
+
+
+def final_target(scenario: Scenario, planner: Planner) -> np.ndarray:
+    """Where the leader should be at the end of the mission (after hand-overs)."""
+    ms = scenario.mission
+    if ms.kind == "tracking":
+        t_end = duration(planner.path_start, np.asarray(ms.end, float), ms.speed)
+        return planner.reference(int(np.ceil(t_end / planner.dt))) + planner.offset
+    if ms.kind == "formation":
+        point = planner.anchor if ms.goal is None else np.asarray(ms.goal, float)
+        return point + planner.offset
+    return np.asarray(ms.goal, float) + planner.offset
+
+
+def score(
+    scenario: Scenario, model: str, planner: Planner, traj: dict[str, np.ndarray], radius: float
+) -> dict[str, Any]:
+    """The metrics of a recorded run (see README, "Metrics")."""
+    ms, sw = scenario.mission, scenario.swarm
+    pos, active = traj["positions"], traj["active"]
+    obstacles = obstacle_set(scenario)
+    final_leader = int(traj["leader"][-1])
+
+    if sw.formation == "none":
+        error, conv = None, None
+    else:
+        error = m.formation_error(pos, planner.desired, active)
+        conv = m.convergence_iteration(error)
+    obst = m.obstacle_distance(pos, obstacles)
+    obst_min = float(np.where(active, obst, np.inf).min())
+    goal = final_target(scenario, planner)
+    leader_err = float(np.linalg.norm(pos[-1, final_leader] - goal))
+    reached = leader_err <= ms.tolerance
+    spread = float(np.linalg.norm(pos[-1, active[-1]] - np.asarray(ms.goal or goal), axis=1).max())
+    if ms.kind == "aggregation":
+        reached = reached and spread <= (ms.radius or sw.comm_range)
+    lead_idx = traj["leader"]
+    tracking = pos[1:][np.arange(lead_idx.size), lead_idx] - traj["leader_target"]
+
+    return {
+        "scenario": scenario.name,
+        "model": model,
+        "seed": scenario.seed,
+        "agents": scenario.agents,
+        "method": scenario.planner.method,
+        "mission": ms.kind,
+        "status": "ok",
+        "iterations": scenario.iterations,
+        "formation_error": None if error is None else error.tolist(),
+        "formation_error_final": None if error is None else float(error[-1]),
+        "convergence_iteration": conv,
+        "min_interagent_distance": float(m.min_pair_distance(pos, active).min()),
+        "min_obstacle_distance": obst_min if np.isfinite(obst_min) else None,
+        "min_obstacle_clearance": obst_min - radius if np.isfinite(obst_min) else None,
+        "collisions": m.collisions(pos, active, radius, obstacles, scenario.planner.dt),
+        "goal_reached": bool(reached),
+        "leader_goal_error": leader_err,
+        "aggregation_spread": spread if ms.kind == "aggregation" else None,
+        "leader_tracking_rmse": float(np.sqrt(np.mean(np.sum(tracking**2, axis=1)))),
+        "leader_switches": int(np.count_nonzero(np.diff(lead_idx))),
+        "final_leader": final_leader,
+        "disconnected_iterations": int(np.count_nonzero(~traj["connected"])),
+        "single_file_iterations": int(np.count_nonzero(traj["single_file"])),
+        "vehicle_radius": radius,
+        "sim_time_s": scenario.iterations * scenario.planner.dt,
+        "wall_time_s": None,
+        "setup_time_s": None,
+        "resolved_scenario": scenario.to_dict(),
+    }
