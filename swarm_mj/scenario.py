@@ -81,6 +81,9 @@ class PlannerSpec:
     potential_unit: float | None = None  # m, paper: unit of the polynomial (default spacing)
     flatten: bool = True  # paper: impose the pattern's plane once the shape is nearly formed
     max_speed: float | None = None  # m/s; unbounded when unset, as in the paper
+    feedforward: float = (
+        0.5  # consensus: weight of the neighbours last steps (0 = off; 1 is unstable)
+    )
     repulsion_range: float | None = None  # m, eps_r of eq 17 (default 2 x safety_distance)
     repulsion_gain: float = 0.05  # m^3, scale of eq 17
     repulsion_cr: float = 1.0  # m, C_r of eq 17
@@ -333,6 +336,7 @@ TABLES: dict[str, dict[str, _Check]] = {
         "potential_unit": real(positive=True, hi=1e4),
         "flatten": boolean(),
         "max_speed": real(positive=True, hi=1e3),
+        "feedforward": real(lo=0.0, hi=1.0),
         "repulsion_range": real(positive=True, hi=1e4),
         "repulsion_gain": real(lo=0.0, hi=1e6),
         "repulsion_cr": real(positive=True, hi=1e4),
@@ -474,6 +478,8 @@ def _parse_table(
     for key, value in raw.items():
         if key not in fields:
             _unknown(key, fields, label, table)
+        if value is None:  # unset, as in a resolved scenario's JSON
+            continue
         try:
             out[key] = fields[key].parse(value)
         except ValueError as exc:
@@ -490,6 +496,9 @@ def from_dict(raw: Mapping[str, Any], *, source: str = "<dict>") -> Scenario:
     """Validate a raw scenario table into a `Scenario`."""
     label = source
     top_raw = {k: v for k, v in raw.items() if k not in TABLES and k != "obstacles"}
+    for key in top_raw:
+        if key not in TOP:
+            _unknown(key, [*TOP, *TABLES, "obstacles"], label, "")
     top = _parse_table(top_raw, TOP, label, "")
     for key in ("name", "iterations"):
         if key not in top:

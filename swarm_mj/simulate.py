@@ -17,6 +17,7 @@ from swarm_mj import metrics as m
 from swarm_mj.paths import vehicle_path
 from swarm_mj.planning.planner import Planner, obstacle_set
 from swarm_mj.planning.trajectories import duration
+from swarm_mj.progress import Progress
 from swarm_mj.scenario import Scenario, ScenarioError, load_scenario
 from swarm_mj.start import initial_positions
 
@@ -84,12 +85,13 @@ def simulate(
     *,
     seed: int | None = None,
     overrides: dict[str, Any] | list[str] | None = None,
+    progress: bool = False,
 ) -> Result:
     """Run a scenario and return its `Result`.
 
     `scenario` is a `Scenario`, a built-in name or a TOML path; `overrides` are
     dotted keys applied when loading by name or path; `seed` replaces the
-    scenario's seed.
+    scenario's seed; `progress` shows a progress bar on a terminal.
     """
     t_setup = time.perf_counter()
     if not isinstance(scenario, Scenario):
@@ -118,14 +120,20 @@ def simulate(
     positions[0], active[0] = x, planner.active
     setup_s = time.perf_counter() - t_setup
 
+    bar = Progress(k_total, f"{scenario.name} ({model})") if progress else None
     t_loop = time.perf_counter()
     for k in range(k_total):
+        if bar is not None:
+            bar.update(k)
         out = planner.step(positions[k])
         positions[k + 1] = out.positions
         active[k + 1] = planner.active
         leaders[k], targets[k] = out.leader, out.leader_target
         connected[k], links[k], single_file[k] = out.connected, out.links, out.single_file
     wall_s = time.perf_counter() - t_loop
+    if bar is not None:
+        bar.update(k_total)
+        bar.close()
 
     trajectory = {
         "time_s": np.arange(k_total + 1) * scenario.planner.dt,

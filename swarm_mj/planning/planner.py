@@ -100,6 +100,7 @@ class Planner:
         self.anchor = x0[self.leader].copy()  # formation mission: the held point
         self.path_start = np.array(ms.start if ms.start is not None else x0[self.leader], float)
         self.zeta_prev: np.ndarray | None = None
+        self.last_step = np.zeros((self.n, 3))  # m, u(k-1) of every agent
         self.single_file = False
         self.file_order: np.ndarray | None = None
         self.file_heading = np.array([1.0, 0.0, 0.0])
@@ -246,6 +247,10 @@ class Planner:
             wanted = consensus.formation_consensus_step(
                 x, slots, adj, self.leader, target, gain=self.step_size
             )
+            # Followers add their neighbours' last steps: the swarm's velocity,
+            # shared by consensus, so a moving formation does not lag its leader.
+            flow, _ = consensus.neighbour_mean(self.last_step, adj)
+            wanted += self.scenario.planner.feedforward * flow
         else:
             pl = self.scenario.planner
             lam = self._paper_lambda(x, desired, adj)[:, None]
@@ -259,10 +264,11 @@ class Planner:
         steps = repulsion.prioritised_step(wanted - x, push, self.max_step)
         steps[self.leader] = repulsion.clip_norm(target - x[self.leader], self.max_step)
         steps[~self.active] = 0.0  # a lost vehicle no longer follows the plan (eq 2)
-        nxt = self._safety_filter(x + steps)
+        nxt = x + repulsion.clip_norm(self._safety_filter(x + steps) - x, self.max_step)
+        self.last_step = nxt - x
         self.iteration += 1
         return PlannerStep(
-            positions=x + repulsion.clip_norm(nxt - x, self.max_step),
+            positions=nxt,
             leader=self.leader,
             leader_target=target,
             links=int(adj.sum() // 2),

@@ -125,15 +125,17 @@ def separate(
     """
     x = positions.copy()
     both = np.ones(x.shape[0], dtype=bool) if active is None else active
+    # Aim a hair (0.01%) beyond the distance: Jacobi passes in a jam approach
+    # their target from below, so this keeps the result at or above it.
+    goal = min_distance * (1.0 + 1e-4)
     for _ in range(passes):
         unit, dist = pair_directions(x)
-        deficit = np.where(
-            (dist < min_distance) & both[:, None] & both[None, :], min_distance - dist, 0.0
-        )
+        deficit = np.where((dist < goal) & both[:, None] & both[None, :], goal - dist, 0.0)
         np.fill_diagonal(deficit, 0.0)
         if not deficit.any():
             break
         # i moves alone when j cannot, half when both can, not at all if i cannot.
         share = np.where(movable[None, :], 0.5, 1.0) * movable[:, None]
-        x += np.einsum("ij,ijk->ik", deficit * share, unit)
+        # A 1% overshoot ends the passes instead of creeping up on the distance.
+        x += np.einsum("ij,ijk->ik", 1.01 * deficit * share, unit)
     return x

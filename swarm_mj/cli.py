@@ -1,0 +1,160 @@
+"""The `swarm-mj` command line.
+
+    swarm-mj list
+    swarm-mj show SCENARIO [--set KEY=VALUE ...]
+    swarm-mj run SCENARIO [--model ideal] [--seed N] [--set KEY=VALUE ...] [--out DIR] [--json]
+
+User errors (a bad scenario, flag or path) print one line on stderr and exit
+with status 2; nothing is written. Unexpected errors exit 1 and leave the
+traceback in a log file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import traceback
+from pathlib import Path
+
+from swarm_mj.scenario import (
+    ScenarioError,
+    builtin_scenarios,
+    load_scenario,
+    read_toml,
+    resolve_path,
+)
+from swarm_mj.simulate import MODELS, simulate
+
+EXIT_USER_ERROR = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but with our one-line error format."""
+
+    def error(self, message: str):
+        self.print_usage(sys.stderr)
+        raise SystemExit(_fail(message))
+
+
+def _fail(message: str) -> int:
+    print(f"swarm-mj: error: {message}", file=sys.stderr)
+    return EXIT_USER_ERROR
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="swarm-mj", description="Consensus-based control of quadrotor swarms.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    sub.add_parser("list", help="list the built-in scenarios")
+
+    show = sub.add_parser("show", help="print a scenario, fully resolved, as JSON")
+    show.add_argument("scenario", help="built-in name or path to a TOML file")
+    show.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+
+    run = sub.add_parser("run", help="run a scenario and report its metrics")
+    run.add_argument("scenario", help="built-in name or path to a TOML file")
+    run.add_argument("--model", choices=MODELS, default="ideal", help="default: ideal")
+    run.add_argument("--seed", type=_seed, help="replace the scenario's seed")
+    run.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario value, e.g. --set swarm.agents=6 (repeatable)",
+    )
+    run.add_argument("--out", type=Path, help="write metrics.json and trajectory.npz here")
+    run.add_argument("--force", action="store_true", help="replace an existing --out folder")
+    run.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
+    return parser
+
+
+def _list() -> int:
+    for name in builtin_scenarios():
+        raw = read_toml(resolve_path(name))
+        print(f"{name:<22} {raw.get('description', '')}")
+    return 0
+
+
+def _show(args) -> int:
+    print(json.dumps(load_scenario(args.scenario, args.set).to_dict(), indent=2))
+    return 0
+
+
+SUMMARY = (
+    ("status", "{}"),
+    ("formation_error_final", "{:.4g}"),
+    ("convergence_iteration", "{}"),
+    ("min_interagent_distance", "{:.3f} m"),
+    ("min_obstacle_clearance", "{:.3f} m"),
+    ("goal_reached", "{}"),
+    ("leader_goal_error", "{:.3f} m"),
+    ("sim_time_s", "{:.1f} s"),
+    ("wall_time_s", "{:.3f} s"),
+)
+
+
+def _run(args) -> int:
+    if args.out is not None and args.out.exists() and not args.force:
+        return _fail(f"--out {args.out}: already exists (use --force to replace it)")
+    scenario = load_scenario(args.scenario, args.set)
+    result = simulate(scenario, args.model, seed=args.seed, progress=True)
+    if args.out is not None:
+        result.save(args.out, force=args.force)
+    if args.json:
+        print(json.dumps(result.metrics))
+        return 0
+    m = result.metrics
+    print(f"{m['scenario']} ({m['model']}, {m['method']}, seed {m['seed']}, {m['agents']} agents)")
+    for key, fmt in SUMMARY:
+        value = m[key]
+        print(f"  {key:<25} {'-' if value is None else fmt.format(value)}")
+    c = m["collisions"]
+    print(
+        f"  {'collisions':<25} agent-agent {c['agent_agent']}, "
+        f"agent-obstacle {c['agent_obstacle']}, ground {c['ground']}"
+    )
+    if args.out is not None:
+        print(f"  written to {args.out}/")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "list":
+            return _list()
+        if args.command == "show":
+            return _show(args)
+        return _run(args)
+    except (ScenarioError, FileExistsError) as exc:
+        return _fail(str(exc))
+    except KeyboardInterrupt:
+        print("swarm-mj: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - the last resort: short message, log the rest
+        out = getattr(args, "out", None)
+        folder = out.parent if out is not None else Path(tempfile.gettempdir())
+        folder.mkdir(parents=True, exist_ok=True)
+        log = folder / "swarm-mj-error.log"
+        log.write_text(traceback.format_exc())
+        print(
+            f"swarm-mj: internal error: {type(exc).__name__}: {exc} (traceback in {log})",
+            file=sys.stderr,
+        )
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
