@@ -22,6 +22,46 @@ from swarm_mj.scenario import ScenarioError
 FORMATIONS = ("square", "triangle", "snake")
 
 
+def classify(formation: str, method: str, seed: int, overrides: list[str]) -> dict:
+    """Why a seed misses the claim: run it to 300 iterations and look at the tail.
+
+    slow: below 1% by iteration 300, just late; local minimum: stalled (mean
+    step over the last 50 iterations under 1 mm) above 1%; chatter: still moving
+    but not converging. `singular` is the share of neighbour pairs in the first
+    50 iterations whose Newton step met a singular pivot.
+    """
+    sets = [f"planner.method={method}", "iterations=300", *overrides]
+    result = swarm_mj.simulate(f"formation-{formation}", seed=seed, overrides=sets)
+    err = np.asarray(result.metrics["formation_error"])
+    pos = result.trajectory["positions"]
+    tail_step = float(np.linalg.norm(np.diff(pos[-51:], axis=0), axis=2).mean())
+    if err[-1] < 0.01:
+        kind = "slow"
+    elif tail_step < 1e-3:
+        kind = "local minimum"
+    else:
+        kind = "chatter"
+    return {"kind": kind, "error_300": float(err[-1]), "singular": _singular_share(result)}
+
+
+def _singular_share(result) -> float:
+    from swarm_mj.planning.formations import desired_distances
+    from swarm_mj.planning.newton import SINGULAR_TOL, target_points
+    from swarm_mj.planning.topology import adjacency
+
+    s = result.scenario
+    unit = s.planner.potential_unit or s.swarm.spacing
+    desired = desired_distances(result.trajectory["slots"])
+    hits = pairs = 0
+    for x in result.trajectory["positions"][:50]:
+        adj = adjacency(x, s.swarm.comm_range)
+        y = (x[:, None, :] - target_points(x, desired)) / unit
+        singular = (np.abs(y[..., 1] + 1) < SINGULAR_TOL) | (np.abs(y[..., 2] + 1) < SINGULAR_TOL)
+        hits += int((singular & adj).sum())
+        pairs += int(adj.sum())
+    return hits / max(pairs, 1)
+
+
 def claim_rates(
     formation: str, method: str, seeds: range, overrides: list[str] | None = None
 ) -> dict:
@@ -35,7 +75,14 @@ def claim_rates(
         at20.append(ok20)
         at50.append(ok50)
         if not (ok20 and ok50):
-            failures.append({"seed": seed, "error_20": float(err[20]), "error_50": float(err[50])})
+            failures.append(
+                {
+                    "seed": seed,
+                    "error_20": float(err[20]),
+                    "error_50": float(err[50]),
+                    **classify(formation, method, seed, overrides or []),
+                }
+            )
     return {
         "formation": formation,
         "method": method,
@@ -69,15 +116,24 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(
         f"{'method':<10} {'formation':<9} {'<0.20@20':>9} {'<0.01@50':>9} {'both':>7}"
-        "  failing seeds"
+        f"  {'slow':>5} {'minimum':>7} {'chatter':>7} {'singular':>8}"
     )
     for r in rows:
-        seeds = ", ".join(str(f["seed"]) for f in r["failures"][:12])
-        more = "" if len(r["failures"]) <= 12 else f" (+{len(r['failures']) - 12})"
+        kinds = [f["kind"] for f in r["failures"]]
+        singular = np.mean([f["singular"] for f in r["failures"]]) if kinds else 0.0
         print(
             f"{r['method']:<10} {r['formation']:<9} {r['below_0.20_at_20']:>9.0%} "
-            f"{r['below_0.01_at_50']:>9.0%} {r['both']:>7.0%}  {seeds}{more}"
+            f"{r['below_0.01_at_50']:>9.0%} {r['both']:>7.0%}  {kinds.count('slow'):>5} "
+            f"{kinds.count('local minimum'):>7} {kinds.count('chatter'):>7} {singular:>8.1%}"
         )
+    print("\nslow / minimum / chatter: failing seeds that reach 1% by iteration 300, stall above")
+    print("it, or keep moving without converging; singular: share of their neighbour pairs whose")
+    print("Newton step met a singular Jacobian in the first 50 iterations.")
+    for r in rows:
+        if r["failures"]:
+            listed = ", ".join(f"{f['seed']}:{f['kind'].split()[-1]}" for f in r["failures"][:10])
+            more = "" if len(r["failures"]) <= 10 else f" (+{len(r['failures']) - 10} more)"
+            print(f"  {r['method']} {r['formation']}: {listed}{more}")
     return 0
 
 
