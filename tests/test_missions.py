@@ -115,3 +115,46 @@ def test_same_scenario_and_seed_give_identical_results(tmp_path):
     assert strip(a.metrics) != strip(c.metrics)
     for key in a.trajectory:
         np.testing.assert_array_equal(a.trajectory[key], b.trajectory[key])
+
+
+FOREST = """
+name = "forest"
+iterations = 400
+[swarm]
+agents = 6
+formation = "polygon"
+comm_range = 10.0
+start_box = [[-10, -3, 1], [-6, 3, 3]]
+[leader]
+switch_every = 30
+[mission]
+kind = "goal"
+goal = [10, 0, 2]
+speed = 1.0
+[planner]
+max_speed = 1.5
+reshape = false
+[[obstacles]]
+kind = "cylinder"
+center = [-1, 1.5, 2]
+radius = 0.6
+height = 4
+[[obstacles]]
+kind = "cylinder"
+center = [3, -1.8, 2]
+radius = 0.6
+height = 4
+"""
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_goal_mission_around_cylinders(tmp_path, seed):
+    path = tmp_path / "forest.toml"
+    path.write_text(FOREST)
+    m = swarm_mj.simulate(path, seed=seed).metrics
+    assert m["goal_reached"] and m["formation_error_final"] < 0.01
+    assert m["collisions"]["agent_agent"] == m["collisions"]["agent_obstacle"] == 0
+    assert m["min_obstacle_distance"] >= 0.5 - 1e-9
+    # Squeezed between a cylinder and the goal-seeking leader, the speed bound can
+    # leave a follower a little inside the safety distance; never near contact.
+    assert m["min_interagent_distance"] >= 0.9 * 0.5

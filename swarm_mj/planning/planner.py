@@ -31,6 +31,9 @@ DEFAULT_STEP = {"consensus": 1.0, "paper": 0.6}
 # lets the shape unfold past configurations that are local minima in the plane.
 PLANE_ONSET = 0.05
 
+# Rounds of the safety filter (agent separation, then obstacle margin).
+_FILTER_ROUNDS = 3
+
 # Missions whose target is a path the formation carries (relative hand-over)
 # rather than a point the leader must reach itself (absolute hand-over).
 RELATIVE_HANDOVER = ("formation", "tracking")
@@ -279,16 +282,23 @@ class Planner:
     def _safety_filter(self, x: np.ndarray) -> np.ndarray:
         """Keep waypoints at least the safety distance from obstacles and each other.
 
-        The others make room for the leader; only a goal-seeking leader is moved
-        out of obstacles' margins (a path-following leader flies its path exactly).
+        A leader holding a path or point (formation, tracking, aggregation) is
+        not moved and the others make room; a goal-seeking leader, which flies
+        its own way round obstacles, gives way like everyone else. The speed
+        bound still applies afterwards, so in a squeeze the distance can fall
+        a little short (the metrics report it).
         """
         movable = self.active.copy()
-        movable[self.leader] = False
+        if self.scenario.mission.kind != "goal":
+            movable[self.leader] = False  # it holds its path or point; the others make room
         safety = self.scenario.swarm.safety_distance
-        x = repulsion.separate(x, safety, movable=movable, active=self.active)
-        if self.scenario.mission.kind not in RELATIVE_HANDOVER:
-            movable[self.leader] = self.active[self.leader]  # it flies its own way round
-        return push_out(x, self.obstacles, safety, movable)
+        # Alternate: pushing an agent out of an obstacle can push it into another agent.
+        for _ in range(_FILTER_ROUNDS):
+            x = repulsion.separate(x, safety, movable=movable, active=self.active)
+            if not self.obstacles.count:
+                break
+            x = push_out(x, self.obstacles, safety, movable)
+        return x
 
     def _repulsion(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Delta x_r (N, 3) from other agents and from obstacles."""
