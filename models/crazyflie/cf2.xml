@@ -2,11 +2,15 @@
   Crazyflie 2.1-class X quadrotor. Every number is cited in README.md beside
   this file. Frame: x forward, y left, z up; rotors 1..4 counter-clockwise from
   front-right as on the real vehicle (M1 front-right ... M4 front-left).
-  This file holds the rigid body, its collision and visual geometry, rotor and
-  IMU sites; the rotor actuators and motor lag are added by the physical layer.
+  Rotor i pushes along body z at site thrust<i> with thrust = act (N), a
+  first-order lag (filterexact) of the command; the yaw reaction torque of its
+  spin direction is gear[5] = -/+ 0.005964 N m per N (clockwise rotors push yaw
+  positive). The physical layer reads every number it needs from the compiled
+  model: mass, inertia, rotor positions, spin directions, thrust limits, lag.
 -->
 <mujoco model="crazyflie">
   <compiler angle="radian" autolimits="true"/>
+  <option timestep="0.002" integrator="implicitfast"/>
 
   <default>
     <default class="crazyflie">
@@ -17,6 +21,9 @@
         <geom group="3" type="box" density="0" condim="3" friction="0.6 0.005 0.0001"/>
       </default>
       <site group="5" type="sphere" size="0.004"/>
+      <default class="rotor">
+        <general dyntype="filterexact" dynprm="0.072" ctrlrange="0 0.1436" gaintype="fixed" gainprm="1" biastype="none"/>
+      </default>
     </default>
   </default>
 
@@ -47,9 +54,23 @@
     </body>
   </worldbody>
 
+  <actuator>
+    <!-- Rotors 1 and 3 spin counter-clockwise (seen from above), 2 and 4 clockwise. -->
+    <general name="rotor1" class="rotor" site="thrust1" gear="0 0 1 0 0 -0.005964"/>
+    <general name="rotor2" class="rotor" site="thrust2" gear="0 0 1 0 0 0.005964"/>
+    <general name="rotor3" class="rotor" site="thrust3" gear="0 0 1 0 0 -0.005964"/>
+    <general name="rotor4" class="rotor" site="thrust4" gear="0 0 1 0 0 0.005964"/>
+  </actuator>
+
   <sensor>
     <gyro name="body_gyro" site="imu"/>
     <accelerometer name="body_linacc" site="imu"/>
     <framequat name="body_quat" objtype="site" objname="imu"/>
   </sensor>
+
+  <keyframe>
+    <!-- Hover at 1 m: each rotor carries m g / 4 = 0.027 * 9.81 / 4 N. -->
+    <key name="hover" qpos="0 0 1 1 0 0 0" act="0.06621750 0.06621750 0.06621750 0.06621750"
+         ctrl="0.06621750 0.06621750 0.06621750 0.06621750"/>
+  </keyframe>
 </mujoco>
