@@ -67,7 +67,7 @@ class MissionSpec:
     goal: Vec3 | None = None  # m; goal / aggregation point, optional formation goal
     speed: float = 0.5  # m/s, of the tracking reference or of a goal-seeking leader
     tolerance: float = 0.1  # m, leader distance that counts as goal reached
-    radius: float | None = None  # m, aggregation: every agent within it of the goal
+    radius: float | None = None  # m, arrival: every agent within it of the leader's target
 
 
 @dataclass(frozen=True)

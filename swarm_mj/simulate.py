@@ -163,6 +163,17 @@ def final_target(scenario: Scenario, planner: Planner) -> np.ndarray:
     return np.asarray(ms.goal, float) + planner.offset
 
 
+def arrival_radius(scenario: Scenario, slots: np.ndarray, leader: int) -> float:
+    """m: `mission.radius`, or the pattern's reach from the leader's slot plus one
+    spacing (aggregation: the communication range)."""
+    ms, sw = scenario.mission, scenario.swarm
+    if ms.radius is not None:
+        return ms.radius
+    if sw.formation == "none":
+        return sw.comm_range
+    return float(np.linalg.norm(slots - slots[leader], axis=1).max() + sw.spacing)
+
+
 def score(
     scenario: Scenario, model: str, planner: Planner, traj: dict[str, np.ndarray], radius: float
 ) -> dict[str, Any]:
@@ -181,10 +192,11 @@ def score(
     obst_min = float(np.where(active, obst, np.inf).min())
     goal = final_target(scenario, planner)
     leader_err = float(np.linalg.norm(pos[-1, final_leader] - goal))
-    reached = leader_err <= ms.tolerance
-    spread = float(np.linalg.norm(pos[-1, active[-1]] - np.asarray(ms.goal or goal), axis=1).max())
-    if ms.kind == "aggregation":
-        reached = reached and spread <= (ms.radius or sw.comm_range)
+    # The swarm has arrived when the leader is at its target, every active agent
+    # is within the arrival radius of it, and the swarm is still one graph.
+    spread = float(np.linalg.norm(pos[-1, active[-1]] - goal, axis=1).max())
+    arrival = arrival_radius(scenario, planner.slots, final_leader)
+    reached = leader_err <= ms.tolerance and spread <= arrival and bool(traj["connected"][-1])
     lead_idx = traj["leader"]
     tracking = pos[1:][np.arange(lead_idx.size), lead_idx] - traj["leader_target"]
 
@@ -206,7 +218,9 @@ def score(
         "collisions": m.collisions(pos, active, radius, obstacles, scenario.planner.dt),
         "goal_reached": bool(reached),
         "leader_goal_error": leader_err,
-        "aggregation_spread": spread if ms.kind == "aggregation" else None,
+        "swarm_spread": spread,
+        "arrival_radius": arrival,
+        "reference_offset": float(np.linalg.norm(planner.offset)),
         "leader_tracking_rmse": float(np.sqrt(np.mean(np.sum(tracking**2, axis=1)))),
         "leader_switches": int(np.count_nonzero(np.diff(lead_idx))),
         "final_leader": final_leader,

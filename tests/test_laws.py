@@ -125,10 +125,17 @@ def test_attraction_step_vanishes_at_the_formation_and_is_unit_far_from_it():
     d = desired_distances(slots)
     adj = ~np.eye(4, dtype=bool)
     np.testing.assert_allclose(newton.attraction_step(slots, d, adj, 0.5), 0.0, atol=1e-12)
-    # With saturation 0 (eq 10 literally) every term is a unit vector.
-    far = slots * 5.0
-    step = newton.attraction_step(far, d, adj, 0.0)
-    assert np.all(np.linalg.norm(step, axis=1) <= 1.0 + 1e-12)
+    # With saturation 0 (eq 10 literally) every term is a unit vector, however
+    # near or far: with a single neighbour the step is that term.
+    pair = np.array([[0.0, 0.0, 0.0], [7.0, 1.0, 0.5]])
+    one = np.array([[False, True], [True, False]])
+    for scale in (0.01, 1.0, 100.0):
+        step = newton.attraction_step(pair * scale, np.full((2, 2), 2.0), one, 0.0)
+        np.testing.assert_allclose(np.linalg.norm(step, axis=1), 1.0)
+    # With saturation the term shrinks linearly once within it of the target.
+    near = np.array([[0.0, 0.0, 0.0], [2.1, 0.0, 0.0]])
+    step = newton.attraction_step(near, np.full((2, 2), 2.0), one, 0.5)
+    np.testing.assert_allclose(np.linalg.norm(step, axis=1), 0.1 / 0.5, rtol=0.05)
 
 
 def test_adaptive_step_is_eq_20_with_a_bounded_exponent():
@@ -269,6 +276,10 @@ def test_trajectories_start_and_end_on_the_path(kind):
     start, end = np.array([0.0, 0, 1]), np.array([10.0, 0, 1])
     kw = dict(start=start, end=end, speed=0.5, amplitude=1.5, period=5.0)
     np.testing.assert_allclose(trajectory_point(kind, 0.0, **kw), start, atol=1e-12)
+    np.testing.assert_allclose(
+        trajectory_point(kind, 20.0, **kw), end, atol=1e-12
+    )  # 10 m at 0.5 m/s
+    np.testing.assert_allclose(trajectory_point(kind, 99.0, **kw), end, atol=1e-12)
     t = np.linspace(0, 30, 301)
     pts = trajectory_point(kind, t, **kw)
     assert np.all(np.abs(pts[:, 1]) <= 1.5 + 1e-9)

@@ -67,7 +67,7 @@ def test_aggregation_gathers_the_swarm_at_the_point_with_safe_spacing(seed):
     r = swarm_mj.simulate("aggregation", seed=seed)
     m = r.metrics
     assert m["goal_reached"]
-    assert m["aggregation_spread"] <= r.scenario.mission.radius
+    assert m["swarm_spread"] <= r.scenario.mission.radius
     assert m["min_interagent_distance"] >= r.scenario.swarm.safety_distance - 1e-6
     assert m["formation_error"] is None
 

@@ -194,7 +194,11 @@ class Planner:
         ):
             return self.slots, self.desired
         _, dist = nearest_points(x[self.active], self.obstacles)
-        if dist.size and float(dist.min()) < pl.reshape_range:
+        near = dist.size and float(dist.min()) < pl.reshape_range
+        # A leader parked at its target with the pattern's slots clear: the file
+        # may dissolve even with obstacles near (else it would stay for good
+        # when the target is less than a file's length past them).
+        if near and not (self._parked(x, target) and self._pattern_clear(target)):
             self.clear_for = 0
             if not self.single_file or self.file_order[0] != self.leader:
                 self._start_file(x)
@@ -209,6 +213,15 @@ class Planner:
         ranks = np.arange(self.file_order.size) * self.scenario.swarm.spacing
         slots[self.file_order] = _along_trail(np.asarray(self.trail), ranks, self.file_heading)
         return slots, desired_distances(slots)
+
+    def _parked(self, x: np.ndarray, target: np.ndarray) -> bool:
+        return bool(np.linalg.norm(target - x[self.leader]) < 1e-6)
+
+    def _pattern_clear(self, target: np.ndarray) -> bool:
+        """The nominal pattern placed on the leader's target is outside obstacle repulsion."""
+        slots = target + (self.slots - self.slots[self.leader])
+        _, d_slots = nearest_points(slots[self.active], self.obstacles)
+        return bool(d_slots.min() >= self.eps_obstacle)
 
     def _start_file(self, x: np.ndarray) -> None:
         behind = -(x - x[self.leader]) @ self.heading
@@ -232,7 +245,7 @@ class Planner:
         # until the file dissolves: handing the lead to an agent in the middle of
         # a narrow passage would turn the file around inside it.
         due = leader.switch_due(k, self.scenario.leader.switch_every)
-        self.switch_pending |= due and not self._goal_reached(x)
+        self.switch_pending = (self.switch_pending or due) and not self._goal_reached(x)
         if self.switch_pending and not self.single_file:
             self.switch_pending = False
             self._hand_over(leader.random_successor(self.rng, self.leader, self.active), x)

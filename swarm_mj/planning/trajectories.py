@@ -9,7 +9,9 @@ line between them, with a lateral offset in the horizontal plane:
 - sawtooth:    a zig-zag (triangle wave) of the given amplitude and period; the
                paper's "saw-tooth" path, kept continuous so a vehicle can fly it
 
-After the along-track distance is covered the reference stays at its end point.
+The period is adjusted to fit a whole number of times into the path (see
+`fitted_period`), so every path ends exactly at `end`; after that the
+reference stays there.
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ def trajectory_point(
     t = np.clip(np.asarray(t, dtype=float), 0.0, t_end)
     frac = t / t_end if t_end > 0 else np.ones_like(t)
     base = start + frac[..., None] * (end - start)
-    phase = t / period
+    phase = t / fitted_period(t_end, period)
     if kind == "linear":
         lateral = np.zeros_like(t)
     elif kind == "sinusoidal":
@@ -60,6 +62,14 @@ def trajectory_point(
     else:
         raise ValueError(f"unknown trajectory {kind!r}; expected one of {', '.join(TRAJECTORIES)}")
     return base + lateral[..., None] * lateral_axis(start, end)
+
+
+def fitted_period(t_end: float, period: float) -> float:
+    """The period (s) nearest to `period` that fits a whole number of times into
+    the path's duration, so sawtooth and sinusoidal paths end exactly at `end`."""
+    if t_end <= 0:
+        return period
+    return t_end / max(1, round(t_end / period))
 
 
 def step_towards(position: np.ndarray, goal: np.ndarray, max_step: float) -> np.ndarray:
