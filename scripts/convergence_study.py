@@ -25,9 +25,10 @@ FORMATIONS = ("square", "triangle", "snake")
 def classify(formation: str, method: str, seed: int, overrides: list[str]) -> dict:
     """Why a seed misses the claim: run it to 300 iterations and look at the tail.
 
-    slow: below 1% by iteration 300, just late; local minimum: stalled (mean
-    step over the last 50 iterations under 1 mm) above 1%; chatter: still moving
-    but not converging. `singular` is the share of neighbour pairs in the first
+    slow: below 1% by iteration 300, just late; disconnected: the graph was split
+    for most of the run (the paper assumes it is not); local minimum: stalled
+    (mean step over the last 50 iterations under 1 mm) above 1%; chatter: still
+    moving but not converging. `singular` is the share of neighbour pairs in the first
     50 iterations whose Newton step met a singular pivot.
     """
     sets = [f"planner.method={method}", "iterations=300", *overrides]
@@ -35,8 +36,11 @@ def classify(formation: str, method: str, seed: int, overrides: list[str]) -> di
     err = np.asarray(result.metrics["formation_error"])
     pos = result.trajectory["positions"]
     tail_step = float(np.linalg.norm(np.diff(pos[-51:], axis=0), axis=2).mean())
+    split = int(np.count_nonzero(~result.trajectory["connected"]))
     if err[-1] < 0.01:
         kind = "slow"
+    elif split > len(err) // 2:
+        kind = "disconnected"
     elif tail_step < 1e-3:
         kind = "local minimum"
     else:
@@ -116,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(
         f"{'method':<10} {'formation':<9} {'<0.20@20':>9} {'<0.01@50':>9} {'both':>7}"
-        f"  {'slow':>5} {'minimum':>7} {'chatter':>7} {'singular':>8}"
+        f"  {'slow':>5} {'split':>5} {'minimum':>7} {'chatter':>7} {'singular':>8}"
     )
     for r in rows:
         kinds = [f["kind"] for f in r["failures"]]
@@ -124,11 +128,14 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"{r['method']:<10} {r['formation']:<9} {r['below_0.20_at_20']:>9.0%} "
             f"{r['below_0.01_at_50']:>9.0%} {r['both']:>7.0%}  {kinds.count('slow'):>5} "
+            f"{kinds.count('disconnected'):>5} "
             f"{kinds.count('local minimum'):>7} {kinds.count('chatter'):>7} {singular:>8.1%}"
         )
-    print("\nslow / minimum / chatter: failing seeds that reach 1% by iteration 300, stall above")
-    print("it, or keep moving without converging; singular: share of their neighbour pairs whose")
-    print("Newton step met a singular Jacobian in the first 50 iterations.")
+    print("\nslow / split / minimum / chatter: failing seeds that reach 1% by iteration 300,")
+    print("lose connectivity, stall above 1%, or keep moving without converging; singular: share")
+    print(
+        "of their neighbour pairs whose Newton step met a singular Jacobian (first 50 iterations)."
+    )
     for r in rows:
         if r["failures"]:
             listed = ", ".join(f"{f['seed']}:{f['kind'].split()[-1]}" for f in r["failures"][:10])

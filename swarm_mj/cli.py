@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import traceback
@@ -34,8 +35,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse, but with our one-line error format."""
 
     def error(self, message: str):
-        self.print_usage(sys.stderr)
-        raise SystemExit(_fail(message))
+        raise SystemExit(_fail(f"{message} (see '{self.prog} --help')"))
 
 
 def _fail(message: str) -> int:
@@ -105,11 +105,27 @@ SUMMARY = (
 )
 
 
+def _check_out(out: Path | None, force: bool) -> None:
+    """Refuse an --out that cannot be written before spending time on the run."""
+    if out is None:
+        return
+    if out.exists():
+        if not out.is_dir():
+            raise ScenarioError(f"--out {out}: exists and is not a folder")
+        if not force:
+            raise ScenarioError(f"--out {out}: already exists (use --force to replace it)")
+    parent = out.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ScenarioError(f"--out {out}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ScenarioError(f"--out {out}: {parent} is not writable")
+
+
 def _run(args) -> int:
-    if args.out is not None and args.out.exists() and not args.force:
-        return _fail(f"--out {args.out}: already exists (use --force to replace it)")
-    scenario = load_scenario(args.scenario, args.set)
-    result = simulate(scenario, args.model, seed=args.seed, progress=True)
+    _check_out(args.out, args.force)
+    result = simulate(args.scenario, args.model, seed=args.seed, overrides=args.set, progress=True)
     if args.out is not None:
         result.save(args.out, force=args.force)
     if args.json:
@@ -140,20 +156,28 @@ def main(argv: list[str] | None = None) -> int:
         return _run(args)
     except (ScenarioError, FileExistsError) as exc:
         return _fail(str(exc))
+    except OSError as exc:
+        return _fail(f"{exc.filename or ''}: {exc.strerror or exc}".lstrip(": "))
     except KeyboardInterrupt:
         print("swarm-mj: interrupted", file=sys.stderr)
         return 130
     except Exception as exc:  # noqa: BLE001 - the last resort: short message, log the rest
-        out = getattr(args, "out", None)
-        folder = out.parent if out is not None else Path(tempfile.gettempdir())
-        folder.mkdir(parents=True, exist_ok=True)
-        log = folder / "swarm-mj-error.log"
-        log.write_text(traceback.format_exc())
-        print(
-            f"swarm-mj: internal error: {type(exc).__name__}: {exc} (traceback in {log})",
-            file=sys.stderr,
-        )
+        log = _write_log(getattr(args, "out", None))
+        where = f" (traceback in {log})" if log else ""
+        print(f"swarm-mj: internal error: {type(exc).__name__}: {exc}{where}", file=sys.stderr)
         return 1
+
+
+def _write_log(out: Path | None) -> Path | None:
+    """Keep the traceback beside the output folder, or in the temp folder."""
+    for folder in ([out.parent] if out is not None else []) + [Path(tempfile.gettempdir())]:
+        try:
+            log = folder / "swarm-mj-error.log"
+            log.write_text(traceback.format_exc())
+            return log
+        except OSError:
+            continue
+    return None
 
 
 if __name__ == "__main__":

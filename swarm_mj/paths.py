@@ -14,7 +14,9 @@ def models_dir() -> Path:
     In a checkout `models/` sits beside the package; in a wheel it is shipped as
     the package `swarm_mj._models` (pyproject maps one onto the other).
     """
-    if _REPO_MODELS.is_dir():
+    # A checkout has pyproject.toml beside models/; an installed package's
+    # parent is site-packages, where some other distribution's models/ may live.
+    if _REPO_MODELS.is_dir() and (_REPO_MODELS.parent / "pyproject.toml").is_file():
         return _REPO_MODELS
     return Path(str(importlib.resources.files("swarm_mj._models")))
 

@@ -23,6 +23,7 @@ from swarm_mj.planning.formations import PATTERNS
 from swarm_mj.planning.trajectories import TRAJECTORIES
 
 MISSIONS = ("formation", "aggregation", "tracking", "goal")
+MAX_AGENTS = 2048  # the planner holds (N, N, 3) arrays; beyond this they outgrow memory
 METHODS = ("consensus", "paper")
 OBSTACLE_KINDS = ("box", "cylinder")
 
@@ -128,8 +129,14 @@ class Scenario:
         return self.swarm.agents
 
     def to_dict(self) -> dict[str, Any]:
-        """The fully resolved scenario, JSON-ready (tuples become lists)."""
-        return _jsonable(dataclasses.asdict(self))
+        """The fully resolved scenario, JSON-ready (tuples become lists); mission
+        keys its kind does not use are null, so the dict loads back."""
+        out = _jsonable(dataclasses.asdict(self))
+        mission = out["mission"]
+        for key in _MISSION_KEY_USE:
+            if not _mission_uses(mission, key):
+                mission[key] = None
+        return out
 
     def replace(self, **changes: Any) -> Scenario:
         return dataclasses.replace(self, **changes)
@@ -302,7 +309,7 @@ TOP = {
 }
 TABLES: dict[str, dict[str, _Check]] = {
     "swarm": {
-        "agents": integer(2, 100_000),
+        "agents": integer(2, MAX_AGENTS),
         "formation": choice(PATTERNS),
         "spacing": real(positive=True, hi=1e4),
         "offsets": vec3_list(),
@@ -411,7 +418,8 @@ def load_scenario(
     """
     path = resolve_path(name_or_path)
     raw = read_toml(path)
-    label = str(path) if path.parent != scenarios_dir() else f"{path.stem} (built-in)"
+    # Absolute, so the same file gives the same resolved scenario however it is named.
+    label = str(path.resolve()) if path.parent != scenarios_dir() else f"{path.stem} (built-in)"
     apply_overrides(raw, parse_overrides(overrides), label)
     return from_dict(raw, source=label)
 
@@ -523,6 +531,7 @@ def from_dict(raw: Mapping[str, Any], *, source: str = "<dict>") -> Scenario:
         fields = _parse_table(item, OBSTACLE, label, where)
         obstacles.append(_obstacle(fields, label, where))
 
+    _check_mission_keys(sections["mission"], label)
     swarm = SwarmSpec(**sections["swarm"])
     scenario = Scenario(
         name=top["name"],
@@ -539,6 +548,32 @@ def from_dict(raw: Mapping[str, Any], *, source: str = "<dict>") -> Scenario:
     )
     _cross_check(scenario, label)
     return scenario
+
+
+# Mission keys that only some kinds (or trajectories) use: set elsewhere they
+# would be silently ignored, so they are rejected.
+_MISSION_KEY_USE = {
+    "trajectory": ("tracking",),
+    "start": ("tracking",),
+    "end": ("tracking",),
+    "amplitude": ("sawtooth", "sinusoidal"),
+    "period": ("sawtooth", "sinusoidal"),
+    "goal": ("formation", "aggregation", "goal"),
+}
+
+
+def _mission_uses(mission: Mapping[str, Any], key: str) -> bool:
+    kind = mission.get("kind") or MissionSpec.kind
+    used = {kind, mission.get("trajectory")} if kind == "tracking" else {kind}
+    return bool(used.intersection(_MISSION_KEY_USE[key]))
+
+
+def _check_mission_keys(mission: dict[str, Any], label: str) -> None:
+    for key, users in _MISSION_KEY_USE.items():
+        if key in mission and not _mission_uses(mission, key):
+            where = " or ".join(users)
+            what = "trajectory" if users[0] in TRAJECTORIES else "mission.kind"
+            _fail(label, f"mission.{key}", f"only used with {what} = {where}")
 
 
 def _obstacle(fields: dict[str, Any], label: str, where: str) -> Obstacle:
@@ -604,8 +639,18 @@ def _cross_check(s: Scenario, label: str) -> None:
             _fail(label, "mission.trajectory", 'required for mission.kind = "tracking"')
         if ms.end is None:
             _fail(label, "mission.end", 'required for mission.kind = "tracking"')
-    elif ms.trajectory is not None:
-        _fail(label, "mission.trajectory", 'only used with mission.kind = "tracking"')
+    for key in ("start", "end", "goal"):
+        point = getattr(ms, key)
+        if point is not None and point[2] <= 0.0:
+            _fail(label, f"mission.{key}", f"z = {point[2]:g} m is not above the floor (z = 0)")
+    if sw.columns is not None and sw.formation != "grid":
+        _fail(label, "swarm.columns", 'only used with swarm.formation = "grid"')
+    if pl.feedforward >= 1.0:
+        _fail(
+            label,
+            "planner.feedforward",
+            f"must be < 1 (at 1 the formation oscillates), got {pl.feedforward:g}",
+        )
     if ms.kind in ("goal", "aggregation") and ms.goal is None:
         _fail(label, "mission.goal", f'required for mission.kind = "{ms.kind}"')
     if pl.method == "consensus" and pl.step is not None and pl.step > 1.0:

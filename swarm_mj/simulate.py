@@ -74,9 +74,16 @@ def _vehicle_radius(scenario: Scenario) -> float:
             f"{scenario.source}: swarm.vehicle: no such vehicle or MJCF file: {path}"
         )
     try:
-        return collision_radius(str(path.resolve()))
-    except ValueError as exc:
-        raise ScenarioError(f"{scenario.source}: swarm.vehicle: {exc}") from None
+        radius = collision_radius(str(path.resolve()))
+    except ValueError as exc:  # MuJoCo's compile errors span lines: keep one
+        reason = " ".join(str(exc).split())
+        raise ScenarioError(f"{scenario.source}: swarm.vehicle: {path}: {reason}") from None
+    if scenario.swarm.safety_distance < 2.0 * radius:
+        raise ScenarioError(
+            f"{scenario.source}: swarm.safety_distance: {scenario.swarm.safety_distance:g} m is "
+            f"less than the vehicle's diameter ({2.0 * radius:.3g} m)"
+        )
+    return radius
 
 
 def simulate(

@@ -34,6 +34,17 @@ def initial_positions(scenario: Scenario, rng: np.random.Generator, radius: floa
                 f"{d[i, j]:.3g} m apart, closer than swarm.safety_distance "
                 f"({sw.safety_distance:g} m)"
             )
+        low = int(np.argmin(x[:, 2]))
+        if x[low, 2] < radius:
+            raise ScenarioError(
+                f"{scenario.source}: swarm.start: agent {low} starts at z = {x[low, 2]:g} m, "
+                f"below the floor plus the vehicle radius ({radius:.3g} m)"
+            )
+        if not is_connected(adjacency(x, sw.comm_range)):
+            raise ScenarioError(
+                f"{scenario.source}: swarm.start: the agents do not form one connected graph "
+                f"at swarm.comm_range = {sw.comm_range:g} m"
+            )
         if obstacles.count:
             _, dist = nearest_points(x, obstacles)
             bad = np.argwhere(dist < radius)
@@ -46,6 +57,11 @@ def initial_positions(scenario: Scenario, rng: np.random.Generator, radius: floa
         return x
 
     lo, hi = (np.asarray(c, dtype=float) for c in sw.start_box)
+    if lo[2] < radius:
+        raise ScenarioError(
+            f"{scenario.source}: swarm.start_box: its lowest z ({lo[2]:g} m) is less than the "
+            f"vehicle radius ({radius:.3g} m) above the floor"
+        )
     clearance = max(radius, sw.safety_distance)
     for _ in range(_ATTEMPTS):
         x = _dart_throw(rng, sw.agents, lo, hi, min_gap, obstacles, clearance)

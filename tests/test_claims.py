@@ -10,7 +10,7 @@ import swarm_mj
 SEEDS = range(100)
 
 
-def _rates(formation: str, method: str) -> tuple[float, float]:
+def _rates(formation: str, method: str) -> tuple[float, float, float]:
     ok20, ok50 = [], []
     for seed in SEEDS:
         r = swarm_mj.simulate(
@@ -22,13 +22,14 @@ def _rates(formation: str, method: str) -> tuple[float, float]:
         err = np.asarray(r.metrics["formation_error"])
         ok20.append(err[20] < 0.20)
         ok50.append(err[50] < 0.01)
-    return float(np.mean(ok20)), float(np.mean(ok50))
+    both = np.logical_and(ok20, ok50)
+    return float(np.mean(ok20)), float(np.mean(ok50)), float(np.mean(both))
 
 
 @pytest.mark.parametrize("formation", ["square", "triangle", "snake"])
 def test_consensus_method_meets_the_claim_on_95_percent_of_seeds(formation):
-    at20, at50 = _rates(formation, "consensus")
-    assert at20 >= 0.95 and at50 >= 0.95, (at20, at50)
+    at20, at50, both = _rates(formation, "consensus")
+    assert both >= 0.95, (at20, at50, both)
 
 
 # The paper method does not meet the claim (see README, "Convergence"): these
@@ -40,6 +41,6 @@ PAPER_FLOOR = {"square": (0.65, 0.60), "triangle": (0.80, 0.85), "snake": (0.70,
 
 @pytest.mark.parametrize("formation", ["square", "triangle", "snake"])
 def test_paper_method_holds_its_measured_rates(formation):
-    at20, at50 = _rates(formation, "paper")
+    at20, at50, _ = _rates(formation, "paper")
     floor20, floor50 = PAPER_FLOOR[formation]
     assert at20 >= floor20 and at50 >= floor50, (at20, at50)

@@ -83,6 +83,7 @@ def test_existing_out_folder_needs_force(tmp_path):
         ["run", "formation-square", "--seed", "x"],
         ["run", "formation-square", "--model", "quantum"],
         ["run", "formation-square", "--set", "swarm.vehicle=missing.xml"],
+        ["run", "formation-square", "--seed", "-1"],
         ["frobnicate"],
     ],
 )
@@ -90,9 +91,8 @@ def test_user_errors_exit_2_with_one_line_and_write_nothing(tmp_path, args):
     out_dir = tmp_path / "out"
     out = swarm_mj(*args, "--out", str(out_dir)) if args[0] == "run" else swarm_mj(*args)
     assert out.returncode == 2
-    errors = [line for line in out.stderr.splitlines() if line.startswith("swarm-mj: error:")]
-    assert len(errors) == 1
-    assert "Traceback" not in out.stderr
+    assert out.stderr.startswith("swarm-mj: error:")
+    assert len(out.stderr.strip().splitlines()) == 1, out.stderr
     assert not out_dir.exists()
     assert list(tmp_path.iterdir()) == []
 
@@ -110,3 +110,19 @@ def test_show_prints_the_resolved_scenario():
     assert out.returncode == 0
     s = json.loads(out.stdout)
     assert s["swarm"]["agents"] == 6 and s["mission"]["trajectory"] == "sinusoidal"
+
+
+@pytest.mark.parametrize("kind", ["out_is_a_file", "parent_is_a_file", "file_with_force"])
+def test_bad_out_paths_are_refused_before_running(tmp_path, kind):
+    afile = tmp_path / "afile"
+    afile.write_text("keep me")
+    out_dir, extra = {
+        "out_is_a_file": (afile, []),
+        "parent_is_a_file": (afile / "a" / "b", []),
+        "file_with_force": (afile, ["--force"]),
+    }[kind]
+    out = swarm_mj("run", "formation-square", "--out", str(out_dir), *extra, cwd=tmp_path)
+    assert out.returncode == 2, out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1 and "--out" in out.stderr
+    assert afile.read_text() == "keep me"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]

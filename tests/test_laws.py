@@ -340,3 +340,60 @@ def test_prioritised_step_never_exceeds_the_speed_bound(a, p, limit):
     n = min(a.shape[0], p.shape[0])
     step = repulsion.prioritised_step(a[:n], p[:n], limit)
     assert np.all(np.linalg.norm(step, axis=1) <= limit * (1 + 1e-12))
+
+
+# ----------------------------------------------------------------- the whole planner step
+
+from swarm_mj.planning.planner import Planner  # noqa: E402
+from swarm_mj.scenario import from_dict  # noqa: E402
+
+
+def _planner(x, offsets, leader_id, method, max_speed):
+    raw = {
+        "name": "p",
+        "iterations": 10,
+        "swarm": {
+            "agents": len(x),
+            "formation": "offsets",
+            "offsets": offsets.tolist(),
+            "comm_range": 5.0,
+            "safety_distance": 0.3,
+            "start": x.tolist(),
+        },
+        "leader": {"id": leader_id},
+        "planner": {"method": method, "max_speed": max_speed},
+    }
+    return Planner(from_dict(raw), x, np.random.default_rng(0))
+
+
+starts = arrays(
+    np.float64,
+    st.tuples(st.integers(3, 7), st.just(3)),
+    elements=st.floats(0.5, 5.0, allow_nan=False, allow_subnormal=False),
+)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    starts,
+    st.randoms(use_true_random=False),
+    st.sampled_from(["consensus", "paper"]),
+    st.one_of(st.none(), st.floats(0.2, 3.0)),
+)
+def test_planner_step_is_order_independent_and_bounded(x, rnd, method, max_speed):
+    n = x.shape[0]
+    d = topology.pairwise_distances(x)
+    np.fill_diagonal(d, np.inf)
+    if d.min() < 0.35:
+        return
+    offsets = pattern_offsets("polygon", n, 1.0)
+    perm = np.array(rnd.sample(range(n), n))
+    a = _planner(x, offsets, 0, method, max_speed)
+    b = _planner(x[perm], offsets[perm], int(np.flatnonzero(perm == 0)[0]), method, max_speed)
+    xa, xb = x.copy(), x[perm].copy()
+    for _ in range(5):
+        na, nb = a.step(xa).positions, b.step(xb).positions
+        if max_speed is not None:
+            assert np.all(np.linalg.norm(na - xa, axis=1) <= max_speed * 0.1 * (1 + 1e-9))
+        xa, xb = na, nb
+        np.testing.assert_allclose(xb, xa[perm], atol=1e-7)

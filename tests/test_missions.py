@@ -16,12 +16,31 @@ def test_tracking_keeps_the_formation_while_the_leader_flies_its_path(trajectory
     # Converged within 30 iterations (3 s), then below 5% along the whole path.
     assert err[30:].max() < 0.05, err[30:].max()
     assert m["goal_reached"]
-    # The leader is exactly on its (handed-over) path at every iteration.
-    assert m["leader_tracking_rmse"] < 1e-12
-    lead = t["leader"]
-    on_path = t["positions"][1:][np.arange(lead.size), lead]
-    np.testing.assert_allclose(on_path, t["leader_target"], atol=1e-12)
-    assert m["leader_switches"] > 0
+    # Independently of the planner's bookkeeping: between two switches the
+    # leader's position minus the nominal path point is constant, and at each
+    # switch it jumps by exactly the displacement between the two leaders.
+    s = r.scenario
+    lead, pos = t["leader"], t["positions"]
+    path = trajectory_point(
+        trajectory,
+        t["time_s"][1:],
+        start=pos[0, s.leader.id],
+        end=np.array(s.mission.end),
+        speed=s.mission.speed,
+        amplitude=s.mission.amplitude,
+        period=s.mission.period,
+    )
+    offset = pos[1:][np.arange(lead.size), lead] - path
+    switches = np.flatnonzero(np.diff(lead)) + 1
+    assert switches.size > 0
+    for a, b in zip(np.r_[0, switches], np.r_[switches, lead.size], strict=True):
+        np.testing.assert_allclose(
+            offset[a:b], np.broadcast_to(offset[a], offset[a:b].shape), atol=1e-9
+        )
+    for k in switches:
+        jump = pos[k, lead[k]] - pos[k, lead[k - 1]]
+        np.testing.assert_allclose(offset[k] - offset[k - 1], jump, atol=1e-9)
+    np.testing.assert_allclose(offset[0], 0.0, atol=1e-12)
 
 
 def test_tracking_path_is_the_trajectory_shifted_by_hand_overs():
@@ -48,13 +67,25 @@ def test_corridor_is_passed_safely_and_the_square_reformed(seed):
     assert m["min_interagent_distance"] >= safety - 1e-9
     assert m["min_obstacle_distance"] >= safety - 1e-9
     assert m["collisions"]["agent_agent"] == m["collisions"]["agent_obstacle"] == 0
-    # Every agent ends beyond the walls: it went through the gap.
+    # Every agent starts before the walls, ends beyond them, and whenever it is
+    # level with them it is inside the gap: it went through, not round or over.
     wall_far_side = max(o.center[0] + o.size[0] / 2 for o in s.obstacles)
-    assert np.all(t["positions"][0, :, 0] < -wall_far_side)
-    assert np.all(t["positions"][-1, :, 0] > wall_far_side)
+    gap = min(o.center[1] - o.size[1] / 2 for o in s.obstacles if o.center[1] > 0)
+    pos = t["positions"]
+    assert np.all(pos[0, :, 0] < -wall_far_side) and np.all(pos[-1, :, 0] > wall_far_side)
+    level = np.abs(pos[..., 0]) <= wall_far_side
+    assert np.all(np.abs(pos[..., 1][level]) < gap)
+    assert np.all(pos[..., 2][level] < min(o.center[2] + o.size[2] / 2 for o in s.obstacles))
     assert m["single_file_iterations"] > 0  # the pattern changed to pass
     assert m["goal_reached"]
     assert m["formation_error_final"] < 0.02
+
+
+def test_corridor_with_six_agents_reforms_after_the_gap():
+    r = swarm_mj.simulate("corridor", overrides={"swarm.agents": 6, "iterations": 700})
+    m = r.metrics
+    assert m["goal_reached"] and m["formation_error_final"] < 0.02
+    assert m["collisions"]["agent_agent"] == m["collisions"]["agent_obstacle"] == 0
 
 
 def test_corridor_without_reshaping_gets_stuck():

@@ -109,6 +109,19 @@ BAD = [
         ["faults.leader_loss_iteration", "< iterations"],
     ),
     ("name = 't'\niterations = 30\n[swarm\nagents = 4\n", ["not valid TOML"]),
+    (BASE.replace("agents = 4", "agents = 5000"), ["swarm.agents", "<= 2048"]),
+    (BASE + "columns = 3\n", ["swarm.columns", "only used with"]),
+    (
+        BASE + "[mission]\nkind = 'goal'\ngoal = [1,0,1]\nend = [3,0,1]\n",
+        ["mission.end", "only used"],
+    ),
+    (
+        BASE
+        + "[mission]\nkind = 'tracking'\ntrajectory = 'linear'\nend = [3,0,1]\namplitude = 1\n",
+        ["mission.amplitude", "sawtooth or sinusoidal"],
+    ),
+    (BASE + "[mission]\nkind = 'goal'\ngoal = [1,0,0]\n", ["mission.goal", "above the floor"]),
+    (BASE + "[planner]\nfeedforward = 1.0\n", ["planner.feedforward", "< 1"]),
 ]
 
 
@@ -176,6 +189,44 @@ def test_start_positions_too_close_or_inside_an_obstacle(tmp_path):
         assert all(w in str(info.value) for w in words)
 
 
+@pytest.mark.parametrize(
+    ("extra", "words"),
+    [
+        (
+            "start = [[0,0,-1],[2,0,1],[4,0,1],[6,0,1]]\n",
+            ["swarm.start", "agent 0", "below the floor"],
+        ),
+        ("start = [[0,0,1],[2,0,1],[4,0,1],[60,0,1]]\n", ["swarm.start", "connected graph"]),
+        ("start_box = [[0,0,0],[5,5,5]]\n", ["swarm.start_box", "vehicle radius"]),
+        ("safety_distance = 0.1\nspacing = 0.5\n", ["swarm.safety_distance", "diameter"]),
+    ],
+)
+def test_physically_impossible_starts_and_distances(tmp_path, extra, words):
+    path = tmp_path / "s.toml"
+    path.write_text(BASE + extra)
+    with pytest.raises(ScenarioError) as info:
+        swarm_mj.simulate(path)
+    assert "\n" not in str(info.value)
+    assert all(w in str(info.value) for w in words), str(info.value)
+
+
+def test_vehicle_that_does_not_compile(tmp_path):
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco><worldbody><body><geom type='nonsense'/></body></worldbody></mujoco>")
+    path = tmp_path / "s.toml"
+    path.write_text(BASE + f"vehicle = '{bad}'\n")
+    with pytest.raises(ScenarioError) as info:
+        swarm_mj.simulate(path)
+    assert "swarm.vehicle" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_same_file_by_relative_or_absolute_path_resolves_the_same(tmp_path, monkeypatch):
+    path = tmp_path / "s.toml"
+    path.write_text(BASE)
+    monkeypatch.chdir(tmp_path)
+    assert load_scenario("s.toml") == load_scenario(path)
+
+
 def test_vehicle_that_does_not_exist(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text(BASE + "vehicle = 'no/such/drone.xml'\n")
@@ -185,6 +236,6 @@ def test_vehicle_that_does_not_exist(tmp_path):
 
 def test_random_start_that_cannot_be_placed(tmp_path):
     path = tmp_path / "s.toml"
-    path.write_text(BASE.replace("agents = 4", "agents = 50") + "start_box = [[0,0,0],[1,1,1]]\n")
+    path.write_text(BASE.replace("agents = 4", "agents = 50") + "start_box = [[0,0,1],[1,1,2]]\n")
     with pytest.raises(ScenarioError, match="swarm.start_box: could not place 50 agents"):
         swarm_mj.simulate(path)

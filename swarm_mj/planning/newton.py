@@ -47,8 +47,9 @@ def newton_direction(y: np.ndarray, singular_tol: float = SINGULAR_TOL) -> np.nd
     Solved in closed form by back substitution on the triangular Jacobian. Where
     a pivot is within `singular_tol` of zero, the damped step
     -(J^T J + mu I)^-1 J^T F with mu = singular_tol^2 is used instead: it is
-    finite, continuous across the singular plane, and still a descent direction
-    of |F|^2.
+    finite, continuous across the singular plane itself, and still a descent
+    direction of |F|^2 (it differs from the exact step where the switch happens,
+    |pivot| = singular_tol).
     """
     y = np.asarray(y, dtype=float)
     y1, y2, y3 = y[..., 0], y[..., 1], y[..., 2]
