@@ -1,0 +1,187 @@
+"""The MuJoCo scene of a swarm, composed with dm_control's mjcf: N copies of a
+vehicle MJCF under per-agent prefixes and colours, the scenario's obstacles,
+floor, light and cameras.
+
+The vehicles' own rotor actuators are removed from the composed model: with
+four site-transmission actuators per vehicle, `mj_step` grows as O(N^2) (every
+site Jacobian spans all degrees of freedom), so the swarm's rotor forces go
+through `xfrc_applied` instead (see `swarm_mj/rotors.py`), with the same
+per-rotor thrust, lag and yaw torque read from the vehicle's actuators.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering unless the user chose otherwise
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from dm_control import mjcf  # noqa: E402
+
+from swarm_mj.scenario import Obstacle  # noqa: E402
+
+# Per-agent colours (tab10), so each vehicle can be told apart in a video.
+PALETTE = np.array(
+    [
+        [0.12, 0.47, 0.71],
+        [1.00, 0.50, 0.05],
+        [0.17, 0.63, 0.17],
+        [0.84, 0.15, 0.16],
+        [0.58, 0.40, 0.74],
+        [0.55, 0.34, 0.29],
+        [0.89, 0.47, 0.76],
+        [0.50, 0.50, 0.50],
+        [0.74, 0.74, 0.13],
+        [0.09, 0.75, 0.81],
+    ]
+)
+
+
+@dataclass(frozen=True)
+class SwarmScene:
+    """A compiled swarm scene and the ids the simulation needs, looked up once by name."""
+
+    model: mujoco.MjModel
+    body_ids: np.ndarray  # (N,) each vehicle's own root body (carries its mass; forces go here)
+    qpos_adr: np.ndarray  # (N,) start of each vehicle's free-joint qpos (x, y, z, qw, qx, qy, qz)
+    qvel_adr: np.ndarray  # (N,) start of each vehicle's free-joint qvel
+    geom_agent: np.ndarray  # (ngeom,) agent owning each geom, -1 for the world and obstacles
+    obstacle_geoms: np.ndarray  # geom ids of the obstacles
+    floor_geom: int
+    xml: str  # the composed MJCF, for inspection
+
+
+def build_swarm_scene(
+    vehicle: str | Path, positions: np.ndarray, obstacles: tuple[Obstacle, ...] = ()
+) -> SwarmScene:
+    """Compose N vehicles at `positions` (N, 3) m with the obstacles."""
+    positions = np.asarray(positions, dtype=float)
+    n = positions.shape[0]
+    template = mjcf.from_path(str(vehicle))
+    arena = mjcf.RootElement(model="swarm")
+    arena.compiler.angle = "radian"
+    arena.option.timestep = template.option.timestep
+    arena.option.integrator = template.option.integrator
+    _add_environment(arena, positions, obstacles)
+
+    for i in range(n):
+        v = mjcf.from_path(str(vehicle))
+        v.model = f"uav{i}"
+        for element in v.find_all("actuator") + v.find_all("key"):
+            element.remove()  # rotors act through xfrc_applied; keyframes are per vehicle
+        for j in v.find_all("joint"):
+            if j.tag == "freejoint" or j.type == "free":
+                j.remove()  # the attachment frame gets the free joint instead
+        root_body = v.worldbody.body[0]
+        root_body.pos = [0.0, 0.0, 0.0]  # the frame places it; x(k) is this body's origin
+        color = PALETTE[i % len(PALETTE)]
+        for geom in v.find_all("geom"):
+            if (
+                geom.dclass is not None
+                and geom.dclass.dclass == "visual"
+                and geom.name
+                and ("arm" in geom.name or "pcb" in geom.name)
+            ):
+                geom.rgba = [*color, 1.0]
+        frame = arena.worldbody.attach(v)
+        frame.pos = positions[i]
+        frame.add("freejoint", name="root")
+
+    xml = arena.to_xml_string()
+    model = mujoco.MjModel.from_xml_string(xml, assets=arena.get_assets())
+    frames = [model.body(f"uav{i}/").id for i in range(n)]
+    roots = [int(np.flatnonzero(model.body_parentid == f)[0]) for f in frames]
+    joint_ids = [model.body_jntadr[f] for f in frames]
+    geom_agent = np.full(model.ngeom, -1)
+    for i, root in enumerate(roots):
+        inside = _subtree(model, root)
+        geom_agent[np.isin(model.geom_bodyid, inside)] = i
+    obstacle_geoms = np.array(
+        [model.geom(f"obstacle{k}").id for k in range(len(obstacles))], dtype=int
+    )
+    return SwarmScene(
+        model=model,
+        body_ids=np.array(roots),
+        qpos_adr=model.jnt_qposadr[joint_ids].copy(),
+        qvel_adr=model.jnt_dofadr[joint_ids].copy(),
+        geom_agent=geom_agent,
+        obstacle_geoms=obstacle_geoms,
+        floor_geom=model.geom("floor").id,
+        xml=xml,
+    )
+
+
+def _add_environment(arena, positions: np.ndarray, obstacles) -> None:
+    arena.visual.headlight.diffuse = [0.6, 0.6, 0.6]
+    arena.visual.headlight.ambient = [0.3, 0.3, 0.3]
+    arena.asset.add(
+        "texture",
+        name="sky",
+        type="skybox",
+        builtin="gradient",
+        rgb1=[0.3, 0.5, 0.7],
+        rgb2=[0, 0, 0],
+        width=512,
+        height=3072,
+    )
+    grid = arena.asset.add(
+        "texture",
+        name="grid",
+        type="2d",
+        builtin="checker",
+        mark="edge",
+        rgb1=[0.2, 0.3, 0.4],
+        rgb2=[0.1, 0.2, 0.3],
+        markrgb=[0.8, 0.8, 0.8],
+        width=300,
+        height=300,
+    )
+    floor_mat = arena.asset.add(
+        "material", name="floor", texture=grid, texuniform=True, texrepeat=[2, 2], reflectance=0.1
+    )
+    wall_mat = arena.asset.add("material", name="obstacle", rgba=[0.55, 0.55, 0.6, 1.0])
+    extent = max(20.0, float(np.abs(positions[:, :2]).max()) * 3.0)
+    arena.worldbody.add(
+        "geom", name="floor", type="plane", size=[extent, extent, 0.1], material=floor_mat
+    )
+    arena.worldbody.add(
+        "light", name="sun", pos=[0, 0, 20], dir=[0, 0, -1], directional=True, castshadow=True
+    )
+    centre = positions.mean(axis=0)
+    arena.worldbody.add(
+        "camera",
+        name="overview",
+        mode="fixed",
+        pos=centre + np.array([0.0, -12.0, 10.0]),
+        xyaxes=[1, 0, 0, 0, 0.64, 0.77],
+    )
+    for k, o in enumerate(obstacles):
+        if o.kind == "box":
+            arena.worldbody.add(
+                "geom",
+                name=f"obstacle{k}",
+                type="box",
+                pos=o.center,
+                size=np.asarray(o.size) / 2.0,
+                material=wall_mat,
+            )
+        else:
+            arena.worldbody.add(
+                "geom",
+                name=f"obstacle{k}",
+                type="cylinder",
+                pos=o.center,
+                size=[o.radius, o.height / 2.0],
+                material=wall_mat,
+            )
+
+
+def _subtree(model: mujoco.MjModel, root: int) -> np.ndarray:
+    bodies = [root]
+    for b in range(root + 1, model.nbody):
+        if model.body_parentid[b] in bodies:
+            bodies.append(b)
+    return np.asarray(bodies)
