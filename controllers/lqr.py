@@ -1,0 +1,139 @@
+"""LQR position control designed with python-control on the hover linearisation
+of the compiled vehicle model.
+
+The linearisation is MuJoCo's own: `mjd_transitionFD` differentiates one
+physics step of the vehicle's MJCF (rotor actuators and their lag included)
+at hover, giving the discrete-time A (16 x 16) and B (16 x 4) of the state
+[position (3), rotation vector (3), linear velocity (3, world),
+angular velocity (3, body), rotor thrusts (4)] and the rotor commands.
+`control.dlqr` turns Bryson's-rule weights into the gain K. Nothing here is
+tuned for one vehicle: the weights are tolerances in SI units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control
+import mujoco
+import numpy as np
+
+from controllers.vehicle import VehicleParams, vehicle_params
+
+
+@dataclass(frozen=True)
+class LQRTolerances:
+    """Bryson's rule: the deviation of each quantity that costs as much as any other."""
+
+    position: float = 0.05  # m
+    angle: float = 0.3  # rad
+    velocity: float = 0.5  # m/s
+    rate: float = 3.0  # rad/s
+    thrust: float = 0.12  # fraction of the hover thrust per rotor
+
+
+@dataclass(frozen=True)
+class LQRDesign:
+    gain: np.ndarray  # (4, 16) K, u = u_hover - K x
+    hover_command: np.ndarray  # (4,) N per rotor
+    A: np.ndarray  # (16, 16) discrete-time, one physics step
+    B: np.ndarray  # (16, 4)
+    Q: np.ndarray
+    R: np.ndarray
+    riccati: np.ndarray  # (16, 16) S, the solution of the discrete algebraic Riccati equation
+    closed_loop_poles: np.ndarray  # eigenvalues of A - B K
+    params: VehicleParams
+
+
+def hover_thrusts(params: VehicleParams) -> np.ndarray:
+    """Rotor thrusts (4,) N that give m g and no torque."""
+    return np.linalg.solve(params.allocation, [params.hover_thrust, 0.0, 0.0, 0.0])
+
+
+def design_lqr(model: mujoco.MjModel, tolerances: LQRTolerances = LQRTolerances()) -> LQRDesign:
+    """Linearise the single-vehicle `model` at hover and solve the discrete LQR."""
+    params = vehicle_params(model)
+    if model.nv != 6 or model.na != 4:
+        raise ValueError("design_lqr needs the model of one vehicle: a free joint and 4 rotors")
+    data = mujoco.MjData(model)
+    hover = hover_thrusts(params)
+    data.qpos[:] = [0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0]
+    data.act[:] = hover
+    data.ctrl[:] = hover
+    mujoco.mj_forward(model, data)
+    a = np.zeros((16, 16))
+    b = np.zeros((16, 4))
+    mujoco.mjd_transitionFD(model, data, 1e-6, True, a, b, None, None)
+    t = tolerances
+    q = np.diag(
+        np.concatenate(
+            [
+                np.full(3, t.position**-2),
+                np.full(3, t.angle**-2),
+                np.full(3, t.velocity**-2),
+                np.full(3, t.rate**-2),
+                np.zeros(4),  # rotor thrusts are penalised through the input
+            ]
+        )
+    )
+    r = np.diag((t.thrust * hover) ** -2.0)
+    k, s, poles = control.dlqr(a, b, q, r)
+    return LQRDesign(
+        gain=np.asarray(k),
+        hover_command=hover,
+        A=a,
+        B=b,
+        Q=q,
+        R=r,
+        riccati=np.asarray(s),
+        closed_loop_poles=np.asarray(poles),
+        params=params,
+    )
+
+
+def rotation_vector(quat_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation vectors (N, 3) of unit quaternions (N, 4), the short way round."""
+    q = np.where(quat_wxyz[:, :1] < 0.0, -quat_wxyz, quat_wxyz)
+    v = q[:, 1:]
+    s = np.linalg.norm(v, axis=1)
+    angle = 2.0 * np.arctan2(s, q[:, 0])
+    scale = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
+    return v * scale[:, None]
+
+
+def lqr_commands(
+    design: LQRDesign,
+    position: np.ndarray,
+    quat_wxyz: np.ndarray,
+    velocity: np.ndarray,
+    body_rate: np.ndarray,
+    thrust: np.ndarray,
+    ref_position: np.ndarray,
+    ref_velocity: np.ndarray,
+    ref_acceleration: np.ndarray,
+) -> np.ndarray:
+    """Rotor thrust commands (N, 4) for N vehicles.
+
+    position, velocity (N, 3) world; quat_wxyz (N, 4); body_rate (N, 3) body
+    frame; thrust (N, 4) the rotors' present thrusts; references (N, 3).
+    The reference acceleration is fed forward as the attitude and collective
+    thrust that produce it at small angles (yaw held at zero).
+    """
+    p = design.params
+    g = p.gravity
+    ref_angle = np.column_stack(
+        [-ref_acceleration[:, 1] / g, ref_acceleration[:, 0] / g, np.zeros(len(position))]
+    )
+    extra = np.linalg.solve(p.allocation, np.eye(4)[:, 0]) * p.mass  # rotor share of m a_z
+    ref_thrust = design.hover_command + ref_acceleration[:, 2:3] * extra
+    deviation = np.concatenate(
+        [
+            position - ref_position,
+            rotation_vector(quat_wxyz) - ref_angle,
+            velocity - ref_velocity,
+            body_rate,
+            thrust - ref_thrust,
+        ],
+        axis=1,
+    )
+    return ref_thrust - deviation @ design.gain.T
