@@ -68,8 +68,9 @@ def vehicle_params(model: mujoco.MjModel, body: str | int | None = None) -> Vehi
         raise VehicleError(f"{name}: rotor gear must be (0, 0, 1, 0, 0, k): thrust along site z")
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    # Rotor centres and thrust axes in the body's inertial (CoM) frame.
-    body_rot = data.ximat[root].reshape(3, 3)
+    # Rotor centres relative to the centre of mass, and thrust axes, in the body
+    # frame (not the principal-axes frame of the inertia, which may be rotated).
+    body_rot = data.xmat[root].reshape(3, 3)
     sites = model.actuator_trnid[rotors, 0]
     rel = (data.site_xpos[sites] - data.xipos[root]) @ body_rot
     axes = np.stack([data.site_xmat[s].reshape(3, 3)[:, 2] for s in sites]) @ body_rot

@@ -5,10 +5,13 @@ import numpy as np
 import pytest
 
 from controllers.lqr import design_lqr, lqr_commands, rotation_vector
-from swarm_mj.paths import vehicle_path
+from swarm_mj.paths import models_dir, vehicle_path
 
 MODEL = mujoco.MjModel.from_xml_path(str(vehicle_path("crazyflie")))
 DESIGN = design_lqr(MODEL)
+# The heavier vehicle flies with the same code and the same default tolerances.
+HEAVY = mujoco.MjModel.from_xml_path(str(models_dir() / "research_quad" / "research_quad.xml"))
+VEHICLES = {"crazyflie": (MODEL, DESIGN), "research_quad": (HEAVY, design_lqr(HEAVY))}
 
 
 def test_gain_solves_the_discrete_riccati_equation():
@@ -50,14 +53,15 @@ def test_rotation_vector():
     np.testing.assert_allclose(rotation_vector(np.array([[1.0, 0, 0, 0]])), 0.0)
 
 
-def _fly(ref, seconds):
-    data = mujoco.MjData(MODEL)
-    mujoco.mj_resetDataKeyframe(MODEL, data, MODEL.key("hover").id)
+def _fly(vehicle, ref, seconds):
+    model, design = VEHICLES[vehicle]
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("hover").id)
     zero = np.zeros((1, 3))
     trace = []
-    for _ in range(int(seconds / MODEL.opt.timestep)):
+    for _ in range(int(seconds / model.opt.timestep)):
         cmd = lqr_commands(
-            DESIGN,
+            design,
             data.qpos[None, :3],
             data.qpos[None, 3:7],
             data.qvel[None, :3],
@@ -68,23 +72,25 @@ def _fly(ref, seconds):
             zero,
         )
         data.ctrl[:] = cmd[0]
-        mujoco.mj_step(MODEL, data)
+        mujoco.mj_step(model, data)
         trace.append(data.qpos[:3].copy())
-    return np.array(trace)
+    return np.array(trace), model.opt.timestep
 
 
-def test_lqr_holds_hover_within_1_cm_for_10_s():
-    trace = _fly(np.array([0.0, 0.0, 1.0]), 10.0)
+@pytest.mark.parametrize("vehicle", VEHICLES)
+def test_lqr_holds_hover_within_1_cm_for_10_s(vehicle):
+    trace, _ = _fly(vehicle, np.array([0.0, 0.0, 1.0]), 10.0)
     assert np.abs(trace - [0.0, 0.0, 1.0]).max() < 0.01
 
 
+@pytest.mark.parametrize("vehicle", VEHICLES)
 @pytest.mark.parametrize("axis", [0, 1, 2])
-def test_lqr_step_of_1_m_overshoot_and_settling(axis):
+def test_lqr_step_of_1_m_overshoot_and_settling(vehicle, axis):
     ref = np.array([0.0, 0.0, 1.0])
     ref[axis] += 1.0
-    trace = _fly(ref, 5.0)
+    trace, dt = _fly(vehicle, ref, 5.0)
     resp = trace[:, axis] - (1.0 if axis == 2 else 0.0)
-    t = np.arange(1, len(resp) + 1) * MODEL.opt.timestep
+    t = np.arange(1, len(resp) + 1) * dt
     assert resp.max() - 1.0 < 0.10  # overshoot below 10%
     outside = np.flatnonzero(np.abs(resp - 1.0) > 0.02)
     assert t[outside[-1]] < 2.5  # 2% settling time

@@ -6,8 +6,11 @@ import pytest
 
 from swarm_mj.paths import models_dir
 
-VEHICLES = [models_dir() / "crazyflie" / "cf2.xml"]
-SCENES = [models_dir() / "crazyflie" / "scene.xml"]
+VEHICLES = [
+    models_dir() / "crazyflie" / "cf2.xml",
+    models_dir() / "research_quad" / "research_quad.xml",
+]
+SCENES = [path.parent / "scene.xml" for path in VEHICLES]
 
 
 @pytest.mark.parametrize("path", SCENES, ids=lambda p: p.parent.name)
