@@ -91,6 +91,17 @@ def design_lqr(model: mujoco.MjModel, tolerances: LQRTolerances = LQRTolerances(
     )
 
 
+# Saturations applied before the linear law: position error (m), velocity error
+# (m/s), fed-forward acceleration (in g). Within them the law stays within the
+# small-angle regime it was designed for (0.3 m x K gives about 0.35 rad of tilt).
+ERROR_LIMITS = {"position": 0.3, "velocity": 1.0, "acceleration": 0.5}
+
+
+def _clip_rows(v: np.ndarray, limit: float) -> np.ndarray:
+    norm = np.linalg.norm(v, axis=1, keepdims=True)
+    return v * np.minimum(1.0, limit / np.maximum(norm, 1e-12))
+
+
 def rotation_vector(quat_wxyz: np.ndarray) -> np.ndarray:
     """Rotation vectors (N, 3) of unit quaternions (N, 4), the short way round."""
     q = np.where(quat_wxyz[:, :1] < 0.0, -quat_wxyz, quat_wxyz)
@@ -117,10 +128,16 @@ def lqr_commands(
     position, velocity (N, 3) world; quat_wxyz (N, 4); body_rate (N, 3) body
     frame; thrust (N, 4) the rotors' present thrusts; references (N, 3).
     The reference acceleration is fed forward as the attitude and collective
-    thrust that produce it at small angles (yaw held at zero).
+    thrust that produce it at small angles (yaw held at zero). The linear law is
+    only valid near hover, so the position and velocity errors and the fed-forward
+    acceleration are saturated (`ERROR_LIMITS`) before it: far from the
+    reference the vehicle flies towards it at bounded tilt instead of flipping.
     """
     p = design.params
     g = p.gravity
+    ref_acceleration = _clip_rows(ref_acceleration, ERROR_LIMITS["acceleration"] * g)
+    position = ref_position + _clip_rows(position - ref_position, ERROR_LIMITS["position"])
+    velocity = ref_velocity + _clip_rows(velocity - ref_velocity, ERROR_LIMITS["velocity"])
     ref_angle = np.column_stack(
         [-ref_acceleration[:, 1] / g, ref_acceleration[:, 0] / g, np.zeros(len(position))]
     )

@@ -2,7 +2,8 @@
 
     swarm-mj list
     swarm-mj show SCENARIO [--set KEY=VALUE ...]
-    swarm-mj run SCENARIO [--model ideal] [--seed N] [--set KEY=VALUE ...] [--out DIR] [--json]
+    swarm-mj run SCENARIO [--model ideal|physical] [--controller lqr] [--seed N]
+                 [--set KEY=VALUE ...] [--out DIR] [--json]
 
 User errors (a bad scenario, flag or path) print one line on stderr and exit
 with status 2; nothing is written. Unexpected errors exit 1 and leave the
@@ -19,6 +20,7 @@ import tempfile
 import traceback
 from pathlib import Path
 
+from swarm_mj.physical import CONTROLLERS
 from swarm_mj.scenario import (
     ScenarioError,
     builtin_scenarios,
@@ -66,6 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run a scenario and report its metrics")
     run.add_argument("scenario", help="built-in name or path to a TOML file")
     run.add_argument("--model", choices=MODELS, default="ideal", help="default: ideal")
+    run.add_argument(
+        "--controller", choices=CONTROLLERS, default="lqr", help="physical model only; default: lqr"
+    )
     run.add_argument("--seed", type=_seed, help="replace the scenario's seed")
     run.add_argument(
         "--set",
@@ -125,7 +130,14 @@ def _check_out(out: Path | None, force: bool) -> None:
 
 def _run(args) -> int:
     _check_out(args.out, args.force)
-    result = simulate(args.scenario, args.model, seed=args.seed, overrides=args.set, progress=True)
+    result = simulate(
+        args.scenario,
+        args.model,
+        seed=args.seed,
+        overrides=args.set,
+        controller=args.controller,
+        progress=True,
+    )
     if args.out is not None:
         result.save(args.out, force=args.force)
     if args.json:

@@ -21,7 +21,7 @@ from swarm_mj.progress import Progress
 from swarm_mj.scenario import Scenario, ScenarioError, load_scenario
 from swarm_mj.start import initial_positions
 
-MODELS = ("ideal",)
+MODELS = ("ideal", "physical")
 
 # Independent random streams, by purpose, so adding one never shifts another.
 STREAM_START, STREAM_LEADER = 0, 1
@@ -92,13 +92,15 @@ def simulate(
     *,
     seed: int | None = None,
     overrides: dict[str, Any] | list[str] | None = None,
+    controller: str = "lqr",
     progress: bool = False,
 ) -> Result:
     """Run a scenario and return its `Result`.
 
     `scenario` is a `Scenario`, a built-in name or a TOML path; `overrides` are
     dotted keys applied when loading by name or path; `seed` replaces the
-    scenario's seed; `progress` shows a progress bar on a terminal.
+    scenario's seed; `controller` flies the physical model; `progress` shows a
+    progress bar on a terminal.
     """
     t_setup = time.perf_counter()
     if not isinstance(scenario, Scenario):
@@ -113,9 +115,40 @@ def simulate(
         raise ScenarioError(f"model: {model!r} is not one of {', '.join(MODELS)}")
 
     radius = _vehicle_radius(scenario)
+    if model == "physical":
+        from swarm_mj.physical import physical_scenario
+
+        scenario = physical_scenario(scenario)
     streams = random_streams(scenario.seed)
     x = initial_positions(scenario, streams[STREAM_START], radius)
-    planner = Planner(scenario, x, streams[STREAM_LEADER])
+    setup_s = time.perf_counter() - t_setup
+
+    bar = Progress(scenario.iterations, f"{scenario.name} ({model})") if progress else None
+    t_loop = time.perf_counter()
+    if model == "ideal":
+        trajectory, planner = run_ideal(scenario, x, streams[STREAM_LEADER], bar)
+        extra: dict[str, Any] = {}
+    else:
+        from swarm_mj.physical import run_physical
+
+        trajectory, planner, status, contacts, extra = run_physical(
+            scenario, controller, x, streams[STREAM_LEADER], bar
+        )
+        extra.update(status)
+    wall_s = time.perf_counter() - t_loop
+    if bar is not None:
+        bar.close()
+    metrics = score(scenario, model, planner, trajectory, radius)
+    if model == "physical":
+        metrics["collisions"] = contacts  # from MuJoCo's contacts, not spheres
+    metrics.update(extra)
+    metrics.update(setup_time_s=setup_s, wall_time_s=wall_s)
+    return Result(scenario=scenario, model=model, metrics=metrics, trajectory=trajectory)
+
+
+def run_ideal(scenario: Scenario, x0: np.ndarray, rng, bar) -> tuple[dict, Planner]:
+    """The paper's integrator model: every agent reaches its waypoint (eq 1)."""
+    planner = Planner(scenario, x0, rng)
     k_total, n = scenario.iterations, scenario.agents
     positions = np.empty((k_total + 1, n, 3))
     active = np.empty((k_total + 1, n), dtype=bool)
@@ -124,11 +157,7 @@ def simulate(
     connected = np.empty(k_total, dtype=bool)
     links = np.empty(k_total, dtype=np.int64)
     single_file = np.empty(k_total, dtype=bool)
-    positions[0], active[0] = x, planner.active
-    setup_s = time.perf_counter() - t_setup
-
-    bar = Progress(k_total, f"{scenario.name} ({model})") if progress else None
-    t_loop = time.perf_counter()
+    positions[0], active[0] = x0, planner.active
     for k in range(k_total):
         if bar is not None:
             bar.update(k)
@@ -137,11 +166,8 @@ def simulate(
         active[k + 1] = planner.active
         leaders[k], targets[k] = out.leader, out.leader_target
         connected[k], links[k], single_file[k] = out.connected, out.links, out.single_file
-    wall_s = time.perf_counter() - t_loop
     if bar is not None:
         bar.update(k_total)
-        bar.close()
-
     trajectory = {
         "time_s": np.arange(k_total + 1) * scenario.planner.dt,
         "positions": positions,
@@ -153,9 +179,7 @@ def simulate(
         "single_file": single_file,
         "slots": planner.slots,
     }
-    metrics = score(scenario, model, planner, trajectory, radius)
-    metrics.update(setup_time_s=setup_s, wall_time_s=wall_s)
-    return Result(scenario=scenario, model=model, metrics=metrics, trajectory=trajectory)
+    return trajectory, planner
 
 
 def final_target(scenario: Scenario, planner: Planner) -> np.ndarray:

@@ -103,7 +103,8 @@ class Planner:
         self.anchor = x0[self.leader].copy()  # formation mission: the held point
         self.path_start = np.array(ms.start if ms.start is not None else x0[self.leader], float)
         self.zeta_prev: np.ndarray | None = None
-        self.last_step = np.zeros((self.n, 3))  # m, u(k-1) of every agent
+        self.previous = x0.copy()  # m, x(k-1): measured positions of the last iteration
+        self.previous_waypoints = x0.copy()  # m, the waypoints given at the last iteration
         self.single_file = False
         self.file_order: np.ndarray | None = None
         self.file_heading = np.array([1.0, 0.0, 0.0])
@@ -118,14 +119,19 @@ class Planner:
         """Remove an agent (a lost vehicle); re-elect and hand over if it led."""
         self.active[agent] = False
         if agent == self.leader:
-            new = leader.reelect(positions, agent, self.active)
-            self._hand_over(new, positions)
+            self._hand_over(leader.reelect(positions, agent, self.active))
 
-    def _hand_over(self, new: int, positions: np.ndarray) -> None:
+    def _hand_over(self, new: int) -> None:
+        """Give the lead, and the target, to `new`.
+
+        The relative hand-over shifts the path by the displacement between the
+        two leaders' last waypoints, not their measured positions: in the
+        physical model those carry tracking errors, which would otherwise pile
+        up in the path at every switch (the same thing in the ideal model).
+        """
         relative = self.scenario.mission.kind in RELATIVE_HANDOVER
-        self.offset = leader.hand_over(
-            self.offset, positions[self.leader], positions[new], relative=relative
-        )
+        w = self.previous_waypoints
+        self.offset = leader.hand_over(self.offset, w[self.leader], w[new], relative=relative)
         self.leader = new
 
     # ------------------------------------------------------------------ references
@@ -248,7 +254,7 @@ class Planner:
         self.switch_pending = (self.switch_pending or due) and not self._goal_reached(x)
         if self.switch_pending and not self.single_file:
             self.switch_pending = False
-            self._hand_over(leader.random_successor(self.rng, self.leader, self.active), x)
+            self._hand_over(leader.random_successor(self.rng, self.leader, self.active))
 
         adj = topology.adjacency(x, self.scenario.swarm.comm_range, self.active)
         push_agents, push_obstacles = self._repulsion(x)
@@ -263,9 +269,11 @@ class Planner:
             wanted = consensus.formation_consensus_step(
                 x, slots, adj, self.leader, target, gain=self.step_size
             )
-            # Followers add their neighbours' last steps: the swarm's velocity,
-            # shared by consensus, so a moving formation does not lag its leader.
-            flow, _ = consensus.neighbour_mean(self.last_step, adj)
+            # Followers add their neighbours' last displacements x(k) - x(k-1): the
+            # swarm's velocity, shared by consensus, so a moving formation does not
+            # lag its leader. Measured motion, not commanded steps: a vehicle that
+            # lags its waypoints must not feed its tracking error back.
+            flow, _ = consensus.neighbour_mean(x - self.previous, adj)
             wanted += self.scenario.planner.feedforward * flow
         else:
             pl = self.scenario.planner
@@ -281,7 +289,8 @@ class Planner:
         steps[self.leader] = repulsion.clip_norm(target - x[self.leader], self.max_step)
         steps[~self.active] = 0.0  # a lost vehicle no longer follows the plan (eq 2)
         nxt = x + repulsion.clip_norm(self._safety_filter(x + steps) - x, self.max_step)
-        self.last_step = nxt - x
+        self.previous = x.copy()
+        self.previous_waypoints = nxt.copy()
         self.iteration += 1
         return PlannerStep(
             positions=nxt,

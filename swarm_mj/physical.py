@@ -1,0 +1,209 @@
+"""The physical model: the planner's waypoints flown by MJCF quadrotors in MuJoCo.
+
+Each planner iteration reads the measured positions from MuJoCo (closed loop),
+produces waypoints under the speed bound, and the controller tracks the
+reference between them for one planner period at the physics rate. Rotor
+forces act through `swarm_mj.rotors` (O(N) per step). Collisions are counted
+from MuJoCo's contacts; a vehicle that flips or a state that diverges is
+reported in the metrics' `status`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.lqr import design_lqr, lqr_commands
+from controllers.reference import ReferenceGenerator
+from swarm_mj.paths import vehicle_path
+from swarm_mj.planning.planner import Planner
+from swarm_mj.rotors import RotorForces, quat_to_mat
+from swarm_mj.scenario import Scenario, ScenarioError
+
+CONTROLLERS = ("lqr",)
+# Speed bound (m/s) for physical runs whose scenario sets none: the paper's
+# unbounded jumps cannot be flown; 1.5 m/s is above the tracking paths' peak speed (1.3).
+DEFAULT_MAX_SPEED = 1.5
+RECORD_HZ = 50.0  # rate of the full-state record (for videos)
+
+
+def physical_scenario(scenario: Scenario) -> Scenario:
+    """The scenario as flown: with a speed bound if it has none."""
+    if scenario.planner.max_speed is not None:
+        return scenario
+    planner = scenario.planner.__class__(
+        **{**scenario.planner.__dict__, "max_speed": DEFAULT_MAX_SPEED}
+    )
+    return scenario.replace(planner=planner)
+
+
+def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progress=None):
+    """Fly the scenario; returns (trajectory dict, planner, status dict, extra metrics)."""
+    import mujoco
+
+    from swarm_mj.scene import build_swarm_scene
+
+    if controller not in CONTROLLERS:
+        raise ScenarioError(f"controller: {controller!r} is not one of {', '.join(CONTROLLERS)}")
+    path = vehicle_path(scenario.swarm.vehicle)
+    vehicle = mujoco.MjModel.from_xml_path(str(path))
+    design = design_lqr(vehicle)
+    params = design.params
+    scene = build_swarm_scene(path, x0, scenario.obstacles)
+    model = scene.model
+    data = mujoco.MjData(model)
+    n, dt = len(x0), model.opt.timestep
+    steps = round(scenario.planner.dt / dt)
+    if steps < 1 or abs(steps * dt - scenario.planner.dt) > 1e-9:
+        raise ScenarioError(
+            f"{scenario.source}: planner.dt: {scenario.planner.dt:g} s is not a whole number "
+            f"of physics steps ({dt:g} s)"
+        )
+    pos_idx = scene.qpos_adr[:, None] + np.arange(3)
+    quat_idx = scene.qpos_adr[:, None] + np.arange(3, 7)
+    vel_idx = scene.qvel_adr[:, None] + np.arange(3)
+    rate_idx = scene.qvel_adr[:, None] + np.arange(3, 6)
+    mujoco.mj_forward(model, data)
+
+    rotors = RotorForces(params, scene.body_ids, scene.qpos_adr, dt, thrust=None)
+    rotors.thrust[:] = design.hover_command
+    planner = Planner(scenario, x0, rng)
+    ref = ReferenceGenerator(x0, scenario.planner.dt, scenario.planner.max_speed)
+
+    k_total = scenario.iterations
+    record_every = max(1, round(1.0 / (RECORD_HZ * dt)))
+    positions = np.empty((k_total + 1, n, 3))
+    active = np.empty((k_total + 1, n), dtype=bool)
+    leaders = np.empty(k_total, dtype=np.int64)
+    targets = np.empty((k_total, 3))
+    waypoints = np.empty((k_total, n, 3))
+    connected = np.empty(k_total, dtype=bool)
+    links = np.empty(k_total, dtype=np.int64)
+    single_file = np.empty(k_total, dtype=bool)
+    states, state_t = [], []
+    contacts = _ContactCounter(scene, dt)
+    status = {"status": "ok"}
+    sq_err, samples = 0.0, 0
+    positions[0], active[0] = data.qpos[pos_idx], True
+
+    for k in range(k_total):
+        if progress is not None:
+            progress.update(k)
+        measured = data.qpos[pos_idx]
+        out = planner.step(measured)
+        rotors.lost = ~planner.active  # a lost vehicle's motors stop
+        ref.new_waypoint(out.positions)
+        waypoints[k] = out.positions
+        leaders[k], targets[k] = out.leader, out.leader_target
+        connected[k], links[k], single_file[k] = out.connected, out.links, out.single_file
+        for s in range(steps):
+            p_ref, v_ref, a_ref = ref.sample(s * dt)
+            cmd = lqr_commands(
+                design,
+                data.qpos[pos_idx],
+                data.qpos[quat_idx],
+                data.qvel[vel_idx],
+                data.qvel[rate_idx],
+                rotors.thrust,
+                p_ref,
+                v_ref,
+                a_ref,
+            )
+            rotors.apply(data, cmd)
+            mujoco.mj_step(model, data)
+            err = data.qpos[pos_idx] - p_ref
+            live = planner.active
+            sq_err += float(np.einsum("ni,ni->", err[live], err[live]))
+            samples += int(live.sum())
+            contacts.update(data, k * steps + s + 1)
+            step = k * steps + s + 1
+            if step % record_every == 0:
+                states.append(data.qpos[np.c_[pos_idx, quat_idx]].copy())
+                state_t.append(step * dt)
+        if not np.all(np.isfinite(data.qpos)):
+            bad = int(np.flatnonzero(~np.isfinite(data.qpos[pos_idx]).all(axis=1))[0])
+            status = {"status": "diverged", "iteration": k, "agent": bad}
+            positions[k + 1 :] = np.nan
+            active[k + 1 :] = planner.active
+            break
+        positions[k + 1], active[k + 1] = data.qpos[pos_idx], planner.active
+        up = quat_to_mat(data.qpos[quat_idx])[:, 2, 2]
+        flipped = np.flatnonzero((up < 0.0) & planner.active)
+        if flipped.size and status["status"] == "ok":
+            status = {"status": "flipped", "iteration": k, "agent": int(flipped[0])}
+    if progress is not None:
+        progress.update(k_total)
+
+    trajectory = {
+        "time_s": np.arange(k_total + 1) * scenario.planner.dt,
+        "positions": positions,
+        "active": active,
+        "leader": leaders,
+        "leader_target": targets,
+        "waypoints": waypoints,
+        "connected": connected,
+        "links": links,
+        "single_file": single_file,
+        "slots": planner.slots,
+        "state_time_s": np.asarray(state_t),
+        "states": np.asarray(states).reshape(-1, n, 7),  # x y z qw qx qy qz at RECORD_HZ
+    }
+    extra = {
+        "tracking_rmse": float(np.sqrt(sq_err / max(samples, 1))),
+        "controller": controller,
+        "physics_dt_s": dt,
+    }
+    return trajectory, planner, status, contacts.summary(), extra
+
+
+class _ContactCounter:
+    """Contact onsets from MuJoCo: agent-agent, agent-obstacle, agent-ground."""
+
+    def __init__(self, scene, dt: float):
+        self.geom_agent = scene.geom_agent
+        self.obstacle = np.zeros(scene.model.ngeom, dtype=bool)
+        self.obstacle[scene.obstacle_geoms] = True
+        self.floor = scene.floor_geom
+        self.dt = dt
+        self.previous: set[tuple] = set()
+        self.counts = {"agent_agent": 0, "agent_obstacle": 0, "ground": 0}
+        self.events: list[dict] = []
+
+    def update(self, data, step: int) -> None:
+        if data.ncon == 0:
+            if self.previous:
+                self.previous = set()
+            return
+        geoms = data.contact.geom[: data.ncon]
+        a, b = self.geom_agent[geoms[:, 0]], self.geom_agent[geoms[:, 1]]
+        now = set()
+        for ga, gb, g0, g1, pos in zip(
+            a, b, geoms[:, 0], geoms[:, 1], data.contact.pos[: data.ncon], strict=True
+        ):
+            if ga >= 0 and gb >= 0 and ga != gb:
+                key = ("agent_agent", min(ga, gb), max(ga, gb))
+            elif ga >= 0 or gb >= 0:
+                agent, other = (ga, g1) if ga >= 0 else (gb, g0)
+                if other == self.floor:
+                    key = ("ground", agent)
+                elif self.obstacle[other]:
+                    key = ("agent_obstacle", agent)
+                else:
+                    continue
+            else:
+                continue
+            if key not in now and key not in self.previous:
+                self.counts[key[0]] += 1
+                if len(self.events) < 50:
+                    self.events.append(
+                        {
+                            "kind": key[0],
+                            "time_s": round(step * self.dt, 9),
+                            "agents": [int(v) for v in key[1:]],
+                            "position": [float(v) for v in pos],
+                        }
+                    )
+            now.add(key)
+        self.previous = now
+
+    def summary(self) -> dict:
+        return {**self.counts, "events": self.events}
