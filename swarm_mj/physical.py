@@ -16,6 +16,7 @@ from controllers.lqr import design_lqr, lqr_commands
 from controllers.reference import ReferenceGenerator
 from swarm_mj.paths import vehicle_path
 from swarm_mj.planning.planner import Planner
+from swarm_mj.record import IterationRecord
 from swarm_mj.rotors import RotorForces, quat_to_mat
 from swarm_mj.scenario import Scenario, ScenarioError
 
@@ -71,30 +72,19 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
 
     k_total = scenario.iterations
     record_every = max(1, round(1.0 / (RECORD_HZ * dt)))
-    positions = np.empty((k_total + 1, n, 3))
-    active = np.empty((k_total + 1, n), dtype=bool)
-    leaders = np.empty(k_total, dtype=np.int64)
-    targets = np.empty((k_total, 3))
-    waypoints = np.empty((k_total, n, 3))
-    connected = np.empty(k_total, dtype=bool)
-    links = np.empty(k_total, dtype=np.int64)
-    single_file = np.empty(k_total, dtype=bool)
+    record = IterationRecord(k_total, n, scenario.planner.dt, data.qpos[pos_idx])
     states, state_t = [], []
     contacts = _ContactCounter(scene, dt)
     status = {"status": "ok"}
     sq_err, samples = 0.0, 0
-    positions[0], active[0] = data.qpos[pos_idx], True
 
     for k in range(k_total):
         if progress is not None:
             progress.update(k)
-        measured = data.qpos[pos_idx]
-        out = planner.step(measured)
+        out = planner.step(data.qpos[pos_idx])
+        record.step(k, out)
         rotors.lost = ~planner.active  # a lost vehicle's motors stop
         ref.new_waypoint(out.positions)
-        waypoints[k] = out.positions
-        leaders[k], targets[k] = out.leader, out.leader_target
-        connected[k], links[k], single_file[k] = out.connected, out.links, out.single_file
         for s in range(steps):
             p_ref, v_ref, a_ref = ref.sample(s * dt)
             cmd = lqr_commands(
@@ -119,13 +109,13 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
             if step % record_every == 0:
                 states.append(data.qpos[np.c_[pos_idx, quat_idx]].copy())
                 state_t.append(step * dt)
-        if not np.all(np.isfinite(data.qpos)):
-            bad = int(np.flatnonzero(~np.isfinite(data.qpos[pos_idx]).all(axis=1))[0])
+        bad = _diverged_agent(data, scene.qpos_adr, scene.qvel_adr)
+        if bad is not None:
             status = {"status": "diverged", "iteration": k, "agent": bad}
-            positions[k + 1 :] = np.nan
-            active[k + 1 :] = planner.active
+            # Metrics are scored on the last finite state; `status` says what happened.
+            record.hold(k)
             break
-        positions[k + 1], active[k + 1] = data.qpos[pos_idx], planner.active
+        record.reached(k, data.qpos[pos_idx], planner.active)
         up = quat_to_mat(data.qpos[quat_idx])[:, 2, 2]
         flipped = np.flatnonzero((up < 0.0) & planner.active)
         if flipped.size and status["status"] == "ok":
@@ -133,26 +123,37 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
     if progress is not None:
         progress.update(k_total)
 
-    trajectory = {
-        "time_s": np.arange(k_total + 1) * scenario.planner.dt,
-        "positions": positions,
-        "active": active,
-        "leader": leaders,
-        "leader_target": targets,
-        "waypoints": waypoints,
-        "connected": connected,
-        "links": links,
-        "single_file": single_file,
-        "slots": planner.slots,
-        "state_time_s": np.asarray(state_t),
-        "states": np.asarray(states).reshape(-1, n, 7),  # x y z qw qx qy qz at RECORD_HZ
-    }
+    trajectory = record.as_dict(planner.slots)
+    trajectory["state_time_s"] = np.asarray(state_t)
+    trajectory["states"] = np.asarray(states).reshape(-1, n, 7)  # x y z qw qx qy qz, RECORD_HZ
     extra = {
         "tracking_rmse": float(np.sqrt(sq_err / max(samples, 1))),
         "controller": controller,
         "physics_dt_s": dt,
     }
     return trajectory, planner, status, contacts.summary(), extra
+
+
+def _diverged_agent(data, qpos_adr: np.ndarray, qvel_adr: np.ndarray) -> int | None:
+    """The vehicle whose state went bad, or None.
+
+    MuJoCo resets the state itself when qpos, qvel or qacc become NaN, inf or
+    huge, and counts a warning: the warning, not a NaN, is what is left to see.
+    """
+    import mujoco
+
+    for kind in (
+        mujoco.mjtWarning.mjWARN_BADQACC,
+        mujoco.mjtWarning.mjWARN_BADQVEL,
+        mujoco.mjtWarning.mjWARN_BADQPOS,
+    ):
+        if data.warning[kind].number > 0:
+            dof = int(data.warning[kind].lastinfo)
+            return int(np.searchsorted(qvel_adr, dof, side="right") - 1)
+    bad = np.flatnonzero(~np.isfinite(data.qpos))
+    if bad.size:
+        return int(np.searchsorted(qpos_adr, bad[0], side="right") - 1)
+    return None
 
 
 class _ContactCounter:

@@ -18,6 +18,7 @@ from swarm_mj.paths import vehicle_path
 from swarm_mj.planning.planner import Planner, obstacle_set
 from swarm_mj.planning.trajectories import duration
 from swarm_mj.progress import Progress
+from swarm_mj.record import IterationRecord
 from swarm_mj.scenario import Scenario, ScenarioError, load_scenario
 from swarm_mj.start import initial_positions
 
@@ -149,37 +150,16 @@ def simulate(
 def run_ideal(scenario: Scenario, x0: np.ndarray, rng, bar) -> tuple[dict, Planner]:
     """The paper's integrator model: every agent reaches its waypoint (eq 1)."""
     planner = Planner(scenario, x0, rng)
-    k_total, n = scenario.iterations, scenario.agents
-    positions = np.empty((k_total + 1, n, 3))
-    active = np.empty((k_total + 1, n), dtype=bool)
-    leaders = np.empty(k_total, dtype=np.int64)
-    targets = np.empty((k_total, 3))
-    connected = np.empty(k_total, dtype=bool)
-    links = np.empty(k_total, dtype=np.int64)
-    single_file = np.empty(k_total, dtype=bool)
-    positions[0], active[0] = x0, planner.active
-    for k in range(k_total):
+    record = IterationRecord(scenario.iterations, scenario.agents, scenario.planner.dt, x0)
+    for k in range(scenario.iterations):
         if bar is not None:
             bar.update(k)
-        out = planner.step(positions[k])
-        positions[k + 1] = out.positions
-        active[k + 1] = planner.active
-        leaders[k], targets[k] = out.leader, out.leader_target
-        connected[k], links[k], single_file[k] = out.connected, out.links, out.single_file
+        out = planner.step(record.positions[k])
+        record.step(k, out)
+        record.reached(k, out.positions, planner.active)
     if bar is not None:
-        bar.update(k_total)
-    trajectory = {
-        "time_s": np.arange(k_total + 1) * scenario.planner.dt,
-        "positions": positions,
-        "active": active,
-        "leader": leaders,
-        "leader_target": targets,
-        "connected": connected,
-        "links": links,
-        "single_file": single_file,
-        "slots": planner.slots,
-    }
-    return trajectory, planner
+        bar.update(scenario.iterations)
+    return record.as_dict(planner.slots), planner
 
 
 def final_target(scenario: Scenario, planner: Planner) -> np.ndarray:

@@ -73,3 +73,21 @@ def test_cli_runs_the_physical_model():
     assert out.returncode == 0, out.stderr
     m = json.loads(out.stdout)
     assert m["model"] == "physical" and m["controller"] == "lqr" and "tracking_rmse" in m
+
+
+def test_a_diverging_run_stops_and_says_so(monkeypatch):
+    import swarm_mj.physical as physical
+
+    real = physical.lqr_commands
+
+    def broken(*args, **kwargs):  # a controller that blows up after a while
+        cmd = real(*args, **kwargs)
+        broken.calls += 1
+        return cmd * (np.nan if broken.calls > 300 else 1.0)
+
+    broken.calls = 0
+    monkeypatch.setattr(physical, "lqr_commands", broken)
+    m = swarm_mj.simulate("formation-snake", model="physical", overrides={"iterations": 20}).metrics
+    # 300 good commands are 6 planner periods of 50 steps: iteration 6 goes bad.
+    assert m["status"] == "diverged" and m["iteration"] == 6 and 0 <= m["agent"] < 4
+    assert np.isfinite(m["formation_error_final"])

@@ -1,0 +1,65 @@
+"""What a run records at each planner iteration, shared by the ideal and physical models."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm_mj.planning.planner import PlannerStep
+
+
+class IterationRecord:
+    """Arrays over the planner iterations of one run (K iterations, N agents)."""
+
+    def __init__(self, iterations: int, agents: int, dt: float, x0: np.ndarray):
+        self.dt = dt
+        self.positions = np.empty((iterations + 1, agents, 3))  # m, x(k) (measured)
+        self.active = np.ones((iterations + 1, agents), dtype=bool)
+        self.waypoints = np.empty((iterations, agents, 3))  # m, the planner's x(k+1)
+        self.leader = np.empty(iterations, dtype=np.int64)
+        self.leader_target = np.empty((iterations, 3))  # m
+        self.connected = np.empty(iterations, dtype=bool)
+        self.links = np.empty(iterations, dtype=np.int64)
+        self.single_file = np.empty(iterations, dtype=bool)
+        self.positions[0] = x0
+
+    def step(self, k: int, out: PlannerStep) -> None:
+        """Keep what the planner produced at iteration k."""
+        self.waypoints[k] = out.positions
+        self.leader[k], self.leader_target[k] = out.leader, out.leader_target
+        self.connected[k], self.links[k], self.single_file[k] = (
+            out.connected,
+            out.links,
+            out.single_file,
+        )
+
+    def reached(self, k: int, positions: np.ndarray, active: np.ndarray) -> None:
+        """Keep x(k+1), where the agents are after iteration k."""
+        self.positions[k + 1], self.active[k + 1] = positions, active
+
+    def hold(self, k: int) -> None:
+        """Freeze the record from iteration k on (a run that stopped there)."""
+        self.positions[k + 1 :] = self.positions[k]
+        self.active[k + 1 :] = self.active[k]
+        for arr in (
+            self.waypoints,
+            self.leader,
+            self.leader_target,
+            self.connected,
+            self.links,
+            self.single_file,
+        ):
+            arr[k + 1 :] = arr[k]
+
+    def as_dict(self, slots: np.ndarray) -> dict[str, np.ndarray]:
+        return {
+            "time_s": np.arange(self.positions.shape[0]) * self.dt,
+            "positions": self.positions,
+            "active": self.active,
+            "waypoints": self.waypoints,
+            "leader": self.leader,
+            "leader_target": self.leader_target,
+            "connected": self.connected,
+            "links": self.links,
+            "single_file": self.single_file,
+            "slots": slots,
+        }
