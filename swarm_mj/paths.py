@@ -27,9 +27,10 @@ def scenarios_dir() -> Path:
 
 
 def vehicle_path(name_or_path: str) -> Path:
-    """Resolve a vehicle: a built-in name (`crazyflie`) or a path to an MJCF file."""
+    """A vehicle MJCF: a built-in name (`crazyflie`, `research_quad`) or a path."""
     builtin = {
         "crazyflie": models_dir() / "crazyflie" / "cf2.xml",
+        "research_quad": models_dir() / "research_quad" / "research_quad.xml",
     }
     if name_or_path in builtin:
         return builtin[name_or_path]

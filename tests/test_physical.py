@@ -91,3 +91,19 @@ def test_a_diverging_run_stops_and_says_so(monkeypatch):
     # 300 good commands are 6 planner periods of 50 steps: iteration 6 goes bad.
     assert m["status"] == "diverged" and m["iteration"] == 6 and 0 <= m["agent"] < 4
     assert np.isfinite(m["formation_error_final"])
+
+
+def test_the_heavier_vehicle_flies_the_swarm_with_the_same_code():
+    r = swarm_mj.simulate(
+        "formation-square",
+        model="physical",
+        overrides={
+            "iterations": 150,
+            "swarm.vehicle": "research_quad",
+            "swarm.safety_distance": 0.8,
+        },
+    )
+    m = r.metrics
+    assert m["vehicle_radius"] > 0.2  # it really is the 1 kg vehicle
+    assert m["status"] == "ok" and _free_of_contacts(m)
+    assert np.max(m["formation_error"][120:]) < 0.05
