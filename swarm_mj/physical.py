@@ -47,10 +47,13 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
         raise ScenarioError(f"controller: {controller!r} is not one of {', '.join(CONTROLLERS)}")
     path = vehicle_path(scenario.swarm.vehicle)
     vehicle = mujoco.MjModel.from_xml_path(str(path))
+    timestep = scenario.physics.timestep or vehicle.opt.timestep
+    vehicle.opt.timestep = timestep  # the LQR is designed for the step it runs at
     design = design_lqr(vehicle)
     params = design.params
     scene = build_swarm_scene(path, x0, scenario.obstacles)
     model = scene.model
+    model.opt.timestep = timestep
     data = mujoco.MjData(model)
     n, dt = len(x0), model.opt.timestep
     steps = round(scenario.planner.dt / dt)

@@ -106,6 +106,11 @@ class Obstacle:
 
 
 @dataclass(frozen=True)
+class PhysicsSpec:
+    timestep: float | None = None  # s, physics step of the physical model (default: the MJCF's)
+
+
+@dataclass(frozen=True)
 class FaultSpec:
     leader_loss_iteration: int | None = None
 
@@ -121,6 +126,7 @@ class Scenario:
     mission: MissionSpec = MissionSpec()
     planner: PlannerSpec = PlannerSpec()
     obstacles: tuple[Obstacle, ...] = ()
+    physics: PhysicsSpec = PhysicsSpec()
     faults: FaultSpec = FaultSpec()
     source: str = ""  # where it was loaded from (not part of the physics)
 
@@ -353,6 +359,7 @@ TABLES: dict[str, dict[str, _Check]] = {
         "reshape_range": real(positive=True, hi=1e4),
         "reshape_hold": integer(0, 1_000_000),
     },
+    "physics": {"timestep": real(positive=True, hi=0.05)},
     "faults": {"leader_loss_iteration": integer(0)},
 }
 OBSTACLE = {
@@ -543,6 +550,7 @@ def from_dict(raw: Mapping[str, Any], *, source: str = "<dict>") -> Scenario:
         mission=MissionSpec(**sections["mission"]),
         planner=PlannerSpec(**sections["planner"]),
         obstacles=tuple(obstacles),
+        physics=PhysicsSpec(**sections["physics"]),
         faults=FaultSpec(**sections["faults"]),
         source=source,
     )

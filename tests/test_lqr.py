@@ -94,3 +94,49 @@ def test_lqr_step_of_1_m_overshoot_and_settling(vehicle, axis):
     assert resp.max() - 1.0 < 0.10  # overshoot below 10%
     outside = np.flatnonzero(np.abs(resp - 1.0) > 0.02)
     assert t[outside[-1]] < 2.5  # 2% settling time
+
+
+def _track_path(timestep, seconds=8.0):
+    """One vehicle flying 10 Hz waypoints on a sinusoid through the reference generator."""
+    from controllers.reference import ReferenceGenerator
+    from swarm_mj.planning.trajectories import trajectory_point
+
+    model = mujoco.MjModel.from_xml_path(str(vehicle_path("crazyflie")))
+    model.opt.timestep = timestep
+    design = design_lqr(model)
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("hover").id)
+    kw = dict(
+        start=np.array([0.0, 0.0, 1.0]),
+        end=np.array([4.0, 0.0, 1.0]),
+        speed=0.5,
+        amplitude=0.5,
+        period=4.0,
+    )
+    ref = ReferenceGenerator(data.qpos[None, :3].copy(), 0.1)
+    steps = round(0.1 / timestep)
+    out = []
+    for k in range(int(seconds / 0.1)):
+        ref.new_waypoint(trajectory_point("sinusoidal", (k + 1) * 0.1, **kw)[None])
+        for s in range(steps):
+            p, v, a = ref.sample(s * timestep)
+            data.ctrl[:] = lqr_commands(
+                design,
+                data.qpos[None, :3],
+                data.qpos[None, 3:7],
+                data.qvel[None, :3],
+                data.qvel[None, 3:6],
+                data.act[None],
+                p,
+                v,
+                a,
+            )[0]
+            mujoco.mj_step(model, data)
+        out.append(data.qpos[:3].copy())
+    return np.array(out)
+
+
+def test_lqr_flies_the_same_path_at_1_khz_as_at_500_hz():
+    slow, fast = _track_path(0.002), _track_path(0.001)
+    assert np.abs(slow - fast).max() < 0.01
+    assert np.ptp(slow[:, 1]) > 0.8  # it really flew the sinusoid

@@ -239,3 +239,10 @@ def test_random_start_that_cannot_be_placed(tmp_path):
     path.write_text(BASE.replace("agents = 4", "agents = 50") + "start_box = [[0,0,1],[1,1,2]]\n")
     with pytest.raises(ScenarioError, match="swarm.start_box: could not place 50 agents"):
         swarm_mj.simulate(path)
+
+
+def test_physics_timestep_key():
+    s = load_scenario("formation-square", {"physics.timestep": 0.001})
+    assert s.physics.timestep == 0.001
+    with pytest.raises(ScenarioError, match="physics.timestep"):
+        load_scenario("formation-square", {"physics.timestep": -1.0})
