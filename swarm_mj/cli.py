@@ -20,7 +20,7 @@ import tempfile
 import traceback
 from pathlib import Path
 
-from swarm_mj.physical import CONTROLLERS
+from controllers import CONTROLLERS
 from swarm_mj.scenario import (
     ScenarioError,
     builtin_scenarios,

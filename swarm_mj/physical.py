@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from controllers import CONTROLLERS
 from controllers.lqr import design_lqr, lqr_commands
 from controllers.reference import ReferenceGenerator
 from swarm_mj.paths import vehicle_path
@@ -20,7 +21,6 @@ from swarm_mj.record import IterationRecord
 from swarm_mj.rotors import RotorForces, quat_to_mat
 from swarm_mj.scenario import Scenario, ScenarioError
 
-CONTROLLERS = ("lqr",)
 # Speed bound (m/s) for physical runs whose scenario sets none: the paper's
 # unbounded jumps cannot be flown; 1.5 m/s is above the tracking paths' peak speed (1.3).
 DEFAULT_MAX_SPEED = 1.5
