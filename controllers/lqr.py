@@ -43,6 +43,7 @@ class LQRDesign:
     riccati: np.ndarray  # (16, 16) S, the solution of the discrete algebraic Riccati equation
     closed_loop_poles: np.ndarray  # eigenvalues of A - B K
     params: VehicleParams
+    thrust_per_acceleration: np.ndarray  # (4,) N per m/s^2: each rotor's share of m a_z
 
 
 def hover_thrusts(params: VehicleParams) -> np.ndarray:
@@ -88,6 +89,7 @@ def design_lqr(model: mujoco.MjModel, tolerances: LQRTolerances = LQRTolerances(
         riccati=np.asarray(s),
         closed_loop_poles=np.asarray(poles),
         params=params,
+        thrust_per_acceleration=np.linalg.solve(params.allocation, [1.0, 0, 0, 0]) * params.mass,
     )
 
 
@@ -141,8 +143,7 @@ def lqr_commands(
     ref_angle = np.column_stack(
         [-ref_acceleration[:, 1] / g, ref_acceleration[:, 0] / g, np.zeros(len(position))]
     )
-    extra = np.linalg.solve(p.allocation, np.eye(4)[:, 0]) * p.mass  # rotor share of m a_z
-    ref_thrust = design.hover_command + ref_acceleration[:, 2:3] * extra
+    ref_thrust = design.hover_command + ref_acceleration[:, 2:3] * design.thrust_per_acceleration
     deviation = np.concatenate(
         [
             position - ref_position,

@@ -7,8 +7,8 @@ code. Conventions (see models/crazyflie/README.md): a free-floating root body;
 four `general` actuators on sites of that body whose gear is
 (0, 0, 1, 0, 0, k_i): thrust along body z, k_i the yaw torque per newton
 (its sign the spin direction); the control range is the thrust range (N) and
-the activation, if any, is the lagged thrust (dyntype filter / filterexact,
-time constant dynprm[0]).
+the activation, if any, is the lagged thrust (dyntype filterexact, time
+constant dynprm[0]); gain 1, no bias.
 """
 
 from __future__ import annotations
@@ -79,9 +79,19 @@ def vehicle_params(model: mujoco.MjModel, body: str | int | None = None) -> Vehi
     limited = model.actuator_ctrllimited[rotors].astype(bool)
     if not limited.all():
         raise VehicleError(f"{name}: rotor actuators need a ctrlrange (the thrust range, N)")
-    lo, hi = model.actuator_ctrlrange[rotors].T
+    if not (
+        np.all(model.actuator_gaintype[rotors] == mujoco.mjtGain.mjGAIN_FIXED)
+        and np.allclose(model.actuator_gainprm[rotors, 0], 1.0)
+        and np.all(model.actuator_biastype[rotors] == mujoco.mjtBias.mjBIAS_NONE)
+    ):
+        raise VehicleError(f"{name}: rotor actuators need gain 1 and no bias (thrust = control)")
     dyn = model.actuator_dyntype[rotors]
-    lagged = np.isin(dyn, [mujoco.mjtDyn.mjDYN_FILTER, mujoco.mjtDyn.mjDYN_FILTEREXACT])
+    if not np.all(np.isin(dyn, [mujoco.mjtDyn.mjDYN_NONE, mujoco.mjtDyn.mjDYN_FILTEREXACT])):
+        raise VehicleError(
+            f"{name}: rotor dyntype must be none or filterexact (the exact first-order lag)"
+        )
+    lo, hi = model.actuator_ctrlrange[rotors].T
+    lagged = dyn == mujoco.mjtDyn.mjDYN_FILTEREXACT
     mass = float(model.body_subtreemass[root])
     inertia = _subtree_inertia(model, data, root, body_rot)
     return VehicleParams(

@@ -14,6 +14,7 @@ import numpy as np
 
 from controllers import CONTROLLERS
 from controllers.lqr import design_lqr, lqr_commands
+from controllers.mixer import mix
 from controllers.reference import ReferenceGenerator
 from swarm_mj.paths import vehicle_path
 from swarm_mj.planning.planner import Planner
@@ -101,9 +102,14 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
                 v_ref,
                 a_ref,
             )
+            # Through the mixer: when rotors saturate, thrust and roll/pitch come first.
+            wrench = cmd @ params.allocation.T
+            cmd = mix(
+                wrench[:, 0], wrench[:, 1:], params.allocation, params.thrust_min, params.thrust_max
+            )
             rotors.apply(data, cmd)
             mujoco.mj_step(model, data)
-            err = data.qpos[pos_idx] - p_ref
+            err = data.qpos[pos_idx] - ref.sample((s + 1) * dt)[0]  # where it should be now
             live = planner.active
             sq_err += float(np.einsum("ni,ni->", err[live], err[live]))
             samples += int(live.sum())
@@ -119,10 +125,14 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
             record.hold(k)
             break
         record.reached(k, data.qpos[pos_idx], planner.active)
-        up = quat_to_mat(data.qpos[quat_idx])[:, 2, 2]
-        flipped = np.flatnonzero((up < 0.0) & planner.active)
-        if flipped.size and status["status"] == "ok":
-            status = {"status": "flipped", "iteration": k, "agent": int(flipped[0])}
+        if status["status"] == "ok":
+            up = quat_to_mat(data.qpos[quat_idx])[:, 2, 2]
+            flipped = np.flatnonzero((up < 0.0) & planner.active)
+            grounded = [a for a in contacts.grounded() if planner.active[a]]
+            if flipped.size:
+                status = {"status": "flipped", "iteration": k, "agent": int(flipped[0])}
+            elif grounded:
+                status = {"status": "ground", "iteration": k, "agent": int(grounded[0])}
     if progress is not None:
         progress.update(k_total)
 
@@ -145,14 +155,15 @@ def _diverged_agent(data, qpos_adr: np.ndarray, qvel_adr: np.ndarray) -> int | N
     """
     import mujoco
 
-    for kind in (
-        mujoco.mjtWarning.mjWARN_BADQACC,
-        mujoco.mjtWarning.mjWARN_BADQVEL,
-        mujoco.mjtWarning.mjWARN_BADQPOS,
+    # lastinfo is a dof index for qacc and qvel, a qpos index for qpos.
+    for kind, adr in (
+        (mujoco.mjtWarning.mjWARN_BADQACC, qvel_adr),
+        (mujoco.mjtWarning.mjWARN_BADQVEL, qvel_adr),
+        (mujoco.mjtWarning.mjWARN_BADQPOS, qpos_adr),
     ):
         if data.warning[kind].number > 0:
-            dof = int(data.warning[kind].lastinfo)
-            return int(np.searchsorted(qvel_adr, dof, side="right") - 1)
+            index = int(data.warning[kind].lastinfo)
+            return int(np.searchsorted(adr, index, side="right") - 1)
     bad = np.flatnonzero(~np.isfinite(data.qpos))
     if bad.size:
         return int(np.searchsorted(qpos_adr, bad[0], side="right") - 1)
@@ -208,6 +219,10 @@ class _ContactCounter:
                     )
             now.add(key)
         self.previous = now
+
+    def grounded(self) -> list[int]:
+        """Vehicles touching the floor at the last step."""
+        return sorted(int(key[1]) for key in self.previous if key[0] == "ground")
 
     def summary(self) -> dict:
         return {**self.counts, "events": self.events}

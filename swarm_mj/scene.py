@@ -77,6 +77,8 @@ def build_swarm_scene(
                 j.remove()  # the attachment frame gets the free joint instead
         root_body = v.worldbody.body[0]
         root_body.pos = [0.0, 0.0, 0.0]  # the frame places it; x(k) is this body's origin
+        for attr in ("quat", "euler", "axisangle", "xyaxes", "zaxis"):
+            setattr(root_body, attr, None)  # and orients it: the frame's quaternion is the body's
         color = PALETTE[i % len(PALETTE)]
         for geom in v.find_all("geom"):
             if (

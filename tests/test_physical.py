@@ -107,3 +107,17 @@ def test_the_heavier_vehicle_flies_the_swarm_with_the_same_code():
     assert m["vehicle_radius"] > 0.2  # it really is the 1 kg vehicle
     assert m["status"] == "ok" and _free_of_contacts(m)
     assert np.max(m["formation_error"][120:]) < 0.05
+
+
+def test_a_lost_leader_falls_and_its_ground_contact_is_counted():
+    r = swarm_mj.simulate(
+        "formation-square",
+        model="physical",
+        overrides={"iterations": 60, "faults.leader_loss_iteration": 20, "leader.switch_every": 0},
+    )
+    m, t = r.metrics, r.trajectory
+    assert m["collisions"]["ground"] >= 1  # the counter does count
+    assert m["collisions"]["events"][0]["agents"] == [0]
+    assert t["positions"][-1, 0, 2] < 0.1  # motors stopped: it fell
+    assert not t["active"][-1, 0] and t["leader"][-1] != 0
+    assert m["status"] == "ok"  # the lost vehicle is out of the swarm, not a failure of it
