@@ -109,6 +109,8 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
             )
             rotors.apply(data, cmd)
             mujoco.mj_step(model, data)
+            if any(data.warning[w].number for w in _INSTABILITY):
+                break  # MuJoCo has reset the state: stop before recording it
             err = data.qpos[pos_idx] - ref.sample((s + 1) * dt)[0]  # where it should be now
             live = planner.active
             sq_err += float(np.einsum("ni,ni->", err[live], err[live]))
@@ -145,6 +147,16 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
         "physics_dt_s": dt,
     }
     return trajectory, planner, status, contacts.summary(), extra
+
+
+def _instability_warnings():
+    import mujoco
+
+    w = mujoco.mjtWarning
+    return (w.mjWARN_BADQACC, w.mjWARN_BADQVEL, w.mjWARN_BADQPOS)
+
+
+_INSTABILITY = _instability_warnings()
 
 
 def _diverged_agent(data, qpos_adr: np.ndarray, qvel_adr: np.ndarray) -> int | None:

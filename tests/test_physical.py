@@ -87,10 +87,15 @@ def test_a_diverging_run_stops_and_says_so(monkeypatch):
 
     broken.calls = 0
     monkeypatch.setattr(physical, "lqr_commands", broken)
-    m = swarm_mj.simulate("formation-snake", model="physical", overrides={"iterations": 20}).metrics
+    r = swarm_mj.simulate("formation-snake", model="physical", overrides={"iterations": 20})
+    m, t = r.metrics, r.trajectory
     # 300 good commands are 6 planner periods of 50 steps: iteration 6 goes bad.
     assert m["status"] == "diverged" and m["iteration"] == 6 and 0 <= m["agent"] < 4
     assert np.isfinite(m["formation_error_final"])
+    # Stopped at the bad step: MuJoCo's reset of the state is not recorded, and
+    # the record holds the last good positions.
+    assert len(t["states"]) == 30  # 6 periods at 50 Hz
+    assert np.all(t["positions"][7:] == t["positions"][6])
 
 
 def test_the_heavier_vehicle_flies_the_swarm_with_the_same_code():
