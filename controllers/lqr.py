@@ -46,18 +46,13 @@ class LQRDesign:
     thrust_per_acceleration: np.ndarray  # (4,) N per m/s^2: each rotor's share of m a_z
 
 
-def hover_thrusts(params: VehicleParams) -> np.ndarray:
-    """Rotor thrusts (4,) N that give m g and no torque."""
-    return np.linalg.solve(params.allocation, [params.hover_thrust, 0.0, 0.0, 0.0])
-
-
 def design_lqr(model: mujoco.MjModel, tolerances: LQRTolerances = LQRTolerances()) -> LQRDesign:
     """Linearise the single-vehicle `model` at hover and solve the discrete LQR."""
     params = vehicle_params(model)
     if model.nv != 6 or model.na != 4:
         raise ValueError("design_lqr needs the model of one vehicle: a free joint and 4 rotors")
     data = mujoco.MjData(model)
-    hover = hover_thrusts(params)
+    hover = params.hover_rotor_thrusts
     data.qpos[:] = [0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0]
     data.act[:] = hover
     data.ctrl[:] = hover

@@ -43,6 +43,11 @@ class VehicleParams:
         return self.mass * self.gravity
 
     @property
+    def hover_rotor_thrusts(self) -> np.ndarray:
+        """Rotor thrusts (R,) N that give m g and no torque (equal only if symmetric)."""
+        return np.linalg.solve(self.allocation, [self.hover_thrust, 0.0, 0.0, 0.0])
+
+    @property
     def allocation(self) -> np.ndarray:
         """(4, R): [collective thrust, torque x, torque y, torque z] = A @ rotor thrusts."""
         x, y = self.rotor_pos[:, 0], self.rotor_pos[:, 1]
@@ -51,13 +56,14 @@ class VehicleParams:
 
 def vehicle_params(model: mujoco.MjModel, body: str | int | None = None) -> VehicleParams:
     """Parameters of the quadrotor rooted at `body` (default: the first free body)."""
-    root = _root(model, body)
+    root = root_body(model, body)
     name = model.body(root).name or f"body {root}"
+    bodies = subtree(model, root)
     rotors = [
         a
         for a in range(model.nu)
         if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_SITE
-        and _in_subtree(model, model.site_bodyid[model.actuator_trnid[a, 0]], root)
+        and model.site_bodyid[model.actuator_trnid[a, 0]] in bodies
     ]
     if len(rotors) != 4:
         raise VehicleError(
@@ -93,7 +99,7 @@ def vehicle_params(model: mujoco.MjModel, body: str | int | None = None) -> Vehi
     lo, hi = model.actuator_ctrlrange[rotors].T
     lagged = dyn == mujoco.mjtDyn.mjDYN_FILTEREXACT
     mass = float(model.body_subtreemass[root])
-    inertia = _subtree_inertia(model, data, root, body_rot)
+    inertia = _subtree_inertia(model, data, bodies, root, body_rot)
     return VehicleParams(
         mass=mass,
         inertia=inertia,
@@ -113,7 +119,8 @@ def load_vehicle(path: str | Path) -> VehicleParams:
     return vehicle_params(mujoco.MjModel.from_xml_path(str(path)))
 
 
-def _root(model: mujoco.MjModel, body: str | int | None) -> int:
+def root_body(model: mujoco.MjModel, body: str | int | None = None) -> int:
+    """The vehicle's root body: `body`, or the first free-floating body."""
     if body is not None:
         return model.body(body).id
     for b in range(1, model.nbody):
@@ -123,21 +130,20 @@ def _root(model: mujoco.MjModel, body: str | int | None) -> int:
     raise VehicleError("the model has no free-floating body")
 
 
-def _in_subtree(model: mujoco.MjModel, body: int, root: int) -> bool:
-    while body > 0:
-        if body == root:
-            return True
-        body = model.body_parentid[body]
-    return False
+def subtree(model: mujoco.MjModel, root: int) -> np.ndarray:
+    """Ids of `root` and every body below it (MuJoCo orders children after parents)."""
+    inside = np.zeros(model.nbody, dtype=bool)
+    inside[root] = True
+    for b in range(root + 1, model.nbody):
+        inside[b] = inside[model.body_parentid[b]]
+    return np.flatnonzero(inside)
 
 
-def _subtree_inertia(model, data, root: int, body_rot: np.ndarray) -> np.ndarray:
+def _subtree_inertia(model, data, bodies, root: int, body_rot: np.ndarray) -> np.ndarray:
     """Inertia (3, 3) of the whole subtree about its CoM, in the root body's frame."""
     com = data.subtree_com[root]
     total = np.zeros((3, 3))
-    for b in range(root, model.nbody):
-        if not _in_subtree(model, b, root):
-            continue
+    for b in bodies:
         rot = data.ximat[b].reshape(3, 3)
         local = rot @ np.diag(model.body_inertia[b]) @ rot.T
         r = data.xipos[b] - com

@@ -69,8 +69,7 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
     rate_idx = scene.qvel_adr[:, None] + np.arange(3, 6)
     mujoco.mj_forward(model, data)
 
-    rotors = RotorForces(params, scene.body_ids, scene.qpos_adr, dt, thrust=None)
-    rotors.thrust[:] = design.hover_command
+    rotors = RotorForces(params, scene.body_ids, scene.qpos_adr, dt)  # starts at hover
     planner = Planner(scenario, x0, rng)
     ref = ReferenceGenerator(x0, scenario.planner.dt, scenario.planner.max_speed)
 

@@ -42,7 +42,7 @@ class RotorForces:
       params: the vehicle's parameters (from its MJCF).
       body_ids: (N,) the vehicles' root bodies in the composed model.
       qpos_adr: (N,) the start of each vehicle's free-joint qpos.
-      thrust: (N, 4) initial actual rotor thrusts (N); default hover.
+      thrust: (N, 4) initial actual rotor thrusts (N); default: hover.
     """
 
     def __init__(
@@ -61,8 +61,8 @@ class RotorForces:
         tau = params.motor_tau
         self.blend = np.where(tau > 0, -np.expm1(-timestep / np.where(tau > 0, tau, 1.0)), 1.0)
         self.torque_map = params.allocation[1:]  # (3, 4): rotor thrusts -> body torque
-        hover = params.hover_thrust / 4.0
-        self.thrust = np.full((n, 4), hover) if thrust is None else np.array(thrust, float)
+        hover = np.tile(params.hover_rotor_thrusts, (n, 1))
+        self.thrust = hover if thrust is None else np.array(thrust, float)
         self.lost = np.zeros(n, dtype=bool)  # vehicles whose motors have stopped
 
     def apply(self, data: mujoco.MjData, command: np.ndarray) -> None:

@@ -21,6 +21,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from dm_control import mjcf  # noqa: E402
 
+from controllers.vehicle import subtree  # noqa: E402
 from swarm_mj.scenario import Obstacle  # noqa: E402
 
 # Per-agent colours (tab10), so each vehicle can be told apart in a video.
@@ -99,7 +100,7 @@ def build_swarm_scene(
     joint_ids = [model.body_jntadr[f] for f in frames]
     geom_agent = np.full(model.ngeom, -1)
     for i, root in enumerate(roots):
-        inside = _subtree(model, root)
+        inside = subtree(model, root)
         geom_agent[np.isin(model.geom_bodyid, inside)] = i
     obstacle_geoms = np.array(
         [model.geom(f"obstacle{k}").id for k in range(len(obstacles))], dtype=int
@@ -179,11 +180,3 @@ def _add_environment(arena, positions: np.ndarray, obstacles) -> None:
                 size=[o.radius, o.height / 2.0],
                 material=wall_mat,
             )
-
-
-def _subtree(model: mujoco.MjModel, root: int) -> np.ndarray:
-    bodies = [root]
-    for b in range(root + 1, model.nbody):
-        if model.body_parentid[b] in bodies:
-            bodies.append(b)
-    return np.asarray(bodies)

@@ -17,11 +17,13 @@ def collision_radius(mjcf_path: str) -> float:
     """
     import mujoco  # the planning layer stays MuJoCo-free; only this reader needs it
 
+    from controllers.vehicle import root_body, subtree
+
     path = Path(mjcf_path)
     model = mujoco.MjModel.from_xml_path(str(path))
-    root = _root_body(model)
+    root = root_body(model)
     collides = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
-    in_vehicle = np.isin(model.geom_bodyid, _subtree(model, root))
+    in_vehicle = np.isin(model.geom_bodyid, subtree(model, root))
     geoms = np.flatnonzero(collides & in_vehicle)
     if geoms.size == 0:
         raise ValueError(f"{path}: the vehicle has no collision geoms")
@@ -30,19 +32,3 @@ def collision_radius(mjcf_path: str) -> float:
     # Geom centres relative to the root body, plus each geom's bounding radius.
     rel = data.geom_xpos[geoms] - data.xpos[root]
     return float(np.max(np.linalg.norm(rel, axis=1) + model.geom_rbound[geoms]))
-
-
-def _root_body(model) -> int:
-    """The first body attached to the world with a free joint: the vehicle."""
-    for body in range(1, model.nbody):
-        if model.body_parentid[body] == 0 and model.body_jntnum[body] > 0:
-            return body
-    raise ValueError("the model has no free-floating body")
-
-
-def _subtree(model, root: int) -> np.ndarray:
-    bodies = [root]
-    for body in range(root + 1, model.nbody):
-        if model.body_parentid[body] in bodies:
-            bodies.append(body)
-    return np.asarray(bodies)
