@@ -77,11 +77,12 @@ def collisions(
     positions: np.ndarray,
     active: np.ndarray,
     radius: float,
-    obstacles: ObstacleSet,
+    obstacle_dist: np.ndarray,
     dt: float,
 ) -> dict:
     """Contact onsets of vehicle spheres of `radius`: agent-agent, agent-obstacle, ground.
 
+    `obstacle_dist` (T, N) is `obstacle_distance` of the same positions.
     Counted once per contact (when it starts), with the time and place of each.
     """
     n = positions.shape[1]
@@ -91,7 +92,7 @@ def collisions(
     prev_pairs = np.zeros(iu.size, dtype=bool)
     prev_obst = np.zeros(n, dtype=bool)
     prev_ground = np.zeros(n, dtype=bool)
-    obst_dist = obstacle_distance(positions, obstacles)
+    obst_dist = obstacle_dist
     for sl in _chunks(positions.shape[0]):
         dist = _distances(positions[sl])[:, iu, ju]
         both = active[sl][:, iu] & active[sl][:, ju]

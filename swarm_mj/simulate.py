@@ -129,6 +129,7 @@ def simulate(
     if model == "ideal":
         trajectory, planner = run_ideal(scenario, x, streams[STREAM_LEADER], bar)
         extra: dict[str, Any] = {}
+        contacts = None
     else:
         from swarm_mj.physical import run_physical
 
@@ -139,9 +140,7 @@ def simulate(
     wall_s = time.perf_counter() - t_loop
     if bar is not None:
         bar.close()
-    metrics = score(scenario, model, planner, trajectory, radius)
-    if model == "physical":
-        metrics["collisions"] = contacts  # from MuJoCo's contacts, not spheres
+    metrics = score(scenario, model, planner, trajectory, radius, contacts)
     metrics.update(extra)
     metrics.update(setup_time_s=setup_s, wall_time_s=wall_s)
     return Result(scenario=scenario, model=model, metrics=metrics, trajectory=trajectory)
@@ -186,9 +185,18 @@ def arrival_radius(scenario: Scenario, slots: np.ndarray, leader: int) -> float:
 
 
 def score(
-    scenario: Scenario, model: str, planner: Planner, traj: dict[str, np.ndarray], radius: float
+    scenario: Scenario,
+    model: str,
+    planner: Planner,
+    traj: dict[str, np.ndarray],
+    radius: float,
+    contacts: dict | None = None,
 ) -> dict[str, Any]:
-    """The metrics of a recorded run (see README, "Metrics")."""
+    """The metrics of a recorded run (see README, "Metrics").
+
+    `contacts`: collisions counted by the physics (MuJoCo's contacts); without
+    them they are counted from the vehicle spheres along the trajectory.
+    """
     ms, sw = scenario.mission, scenario.swarm
     pos, active = traj["positions"], traj["active"]
     obstacles = obstacle_set(scenario)
@@ -226,7 +234,9 @@ def score(
         "min_interagent_distance": float(m.min_pair_distance(pos, active).min()),
         "min_obstacle_distance": obst_min if np.isfinite(obst_min) else None,
         "min_obstacle_clearance": obst_min - radius if np.isfinite(obst_min) else None,
-        "collisions": m.collisions(pos, active, radius, obstacles, scenario.planner.dt),
+        "collisions": contacts
+        if contacts is not None
+        else m.collisions(pos, active, radius, obst, scenario.planner.dt),
         "goal_reached": bool(reached),
         "leader_goal_error": leader_err,
         "swarm_spread": spread,

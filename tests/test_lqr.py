@@ -53,6 +53,22 @@ def test_rotation_vector():
     np.testing.assert_allclose(rotation_vector(np.array([[1.0, 0, 0, 0]])), 0.0)
 
 
+def _lqr_step(model, design, data, p_ref, v_ref, a_ref):
+    """One physics step of one vehicle under LQR towards the (1, 3) references."""
+    data.ctrl[:] = lqr_commands(
+        design,
+        data.qpos[None, :3],
+        data.qpos[None, 3:7],
+        data.qvel[None, :3],
+        data.qvel[None, 3:6],
+        data.act[None],
+        p_ref,
+        v_ref,
+        a_ref,
+    )[0]
+    mujoco.mj_step(model, data)
+
+
 def _fly(vehicle, ref, seconds):
     model, design = VEHICLES[vehicle]
     data = mujoco.MjData(model)
@@ -60,19 +76,7 @@ def _fly(vehicle, ref, seconds):
     zero = np.zeros((1, 3))
     trace = []
     for _ in range(int(seconds / model.opt.timestep)):
-        cmd = lqr_commands(
-            design,
-            data.qpos[None, :3],
-            data.qpos[None, 3:7],
-            data.qvel[None, :3],
-            data.qvel[None, 3:6],
-            data.act[None],
-            ref[None],
-            zero,
-            zero,
-        )
-        data.ctrl[:] = cmd[0]
-        mujoco.mj_step(model, data)
+        _lqr_step(model, design, data, ref[None], zero, zero)
         trace.append(data.qpos[:3].copy())
     return np.array(trace), model.opt.timestep
 
@@ -119,19 +123,7 @@ def _track_path(timestep, seconds=8.0):
     for k in range(int(seconds / 0.1)):
         ref.new_waypoint(trajectory_point("sinusoidal", (k + 1) * 0.1, **kw)[None])
         for s in range(steps):
-            p, v, a = ref.sample(s * timestep)
-            data.ctrl[:] = lqr_commands(
-                design,
-                data.qpos[None, :3],
-                data.qpos[None, 3:7],
-                data.qvel[None, :3],
-                data.qvel[None, 3:6],
-                data.act[None],
-                p,
-                v,
-                a,
-            )[0]
-            mujoco.mj_step(model, data)
+            _lqr_step(model, design, data, *ref.sample(s * timestep))
         out.append(data.qpos[:3].copy())
     return np.array(out)
 

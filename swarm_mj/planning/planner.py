@@ -184,7 +184,9 @@ class Planner:
 
     # ------------------------------------------------------------------ pattern
 
-    def _update_pattern(self, x: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _update_pattern(
+        self, x: np.ndarray, target: np.ndarray, obstacle_dist: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Slots and desired distances in force at this iteration.
 
         The nominal pattern, or, while any agent is within reshape_range of an
@@ -199,7 +201,7 @@ class Planner:
             pl.reshape and self.obstacles.count and self.scenario.mission.kind != "aggregation"
         ):
             return self.slots, self.desired
-        _, dist = nearest_points(x[self.active], self.obstacles)
+        dist = obstacle_dist[self.active]
         near = dist.size and float(dist.min()) < pl.reshape_range
         # A leader parked at its target with the pattern's slots clear: the file
         # may dissolve even with obstacles near (else it would stay for good
@@ -257,10 +259,12 @@ class Planner:
             self._hand_over(leader.random_successor(self.rng, self.leader, self.active))
 
         adj = topology.adjacency(x, self.scenario.swarm.comm_range, self.active)
-        push_agents, push_obstacles = self._repulsion(x)
+        # Nearest obstacle surfaces, once per iteration for repulsion and reshaping.
+        surface, obstacle_dist = nearest_points(x, self.obstacles)
+        push_agents, push_obstacles = self._repulsion(x, surface, obstacle_dist)
         push = repulsion.clip_norm(push_agents + push_obstacles, self.eps_r)
         target = self._leader_target(x, push_obstacles)
-        slots, desired = self._update_pattern(x, target)
+        slots, desired = self._update_pattern(x, target, obstacle_dist.min(axis=1, initial=np.inf))
         kind = self.scenario.mission.kind
 
         if kind == "aggregation":
@@ -322,15 +326,17 @@ class Planner:
             x = push_out(x, self.obstacles, safety, movable)
         return x
 
-    def _repulsion(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _repulsion(
+        self, x: np.ndarray, surface: np.ndarray, obstacle_dist: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Delta x_r (N, 3) from other agents and from obstacles."""
         agents = repulsion.agent_repulsion(
             x, self.eps_r, active=self.active, newton=self.method == "paper", **self.rep
         )
-        if not self.obstacles.count:
-            return agents, np.zeros_like(x)
-        surface, dist = nearest_points(x, self.obstacles)
-        return agents, repulsion.obstacle_repulsion(x, surface, dist, self.eps_obstacle, **self.rep)
+        obstacles = repulsion.obstacle_repulsion(
+            x, surface, obstacle_dist, self.eps_obstacle, **self.rep
+        )
+        return agents, obstacles
 
     def _paper_lambda(self, x: np.ndarray, desired: np.ndarray, adj: np.ndarray) -> np.ndarray:
         """lambda_i: fixed, or adaptive (eq 19-21)."""
