@@ -4,4 +4,4 @@ nothing of the paper's planning layer."""
 
 # Controllers the physical model can fly with (the package stays import-light:
 # the modules are loaded when a run needs them).
-CONTROLLERS = ("lqr",)
+CONTROLLERS = ("lqr", "pid")

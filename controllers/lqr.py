@@ -45,6 +45,11 @@ class LQRDesign:
     params: VehicleParams
     thrust_per_acceleration: np.ndarray  # (4,) N per m/s^2: each rotor's share of m a_z
 
+    @property
+    def collective_share(self) -> np.ndarray:
+        """(4,) rotor thrusts per newton of collective thrust, with no torque."""
+        return self.thrust_per_acceleration / self.params.mass
+
 
 def design_lqr(model: mujoco.MjModel, tolerances: LQRTolerances = LQRTolerances()) -> LQRDesign:
     """Linearise the single-vehicle `model` at hover and solve the discrete LQR."""
@@ -149,4 +154,10 @@ def lqr_commands(
         ],
         axis=1,
     )
-    return ref_thrust - deviation @ design.gain.T
+    command = ref_thrust - deviation @ design.gain.T
+    # The linear law asks for vertical force; a tilted vehicle gets only cos(tilt)
+    # of its thrust upwards, so the collective is divided by it (up to 60 degrees).
+    tilt_cos = 1.0 - 2.0 * np.einsum("ni,ni->n", quat_wxyz[:, 1:3], quat_wxyz[:, 1:3])
+    collective = command.sum(axis=1)
+    extra = collective * (1.0 / np.clip(tilt_cos, 0.5, 1.0) - 1.0)
+    return command + extra[:, None] * design.collective_share

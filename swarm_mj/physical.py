@@ -15,7 +15,9 @@ import numpy as np
 from controllers import CONTROLLERS
 from controllers.lqr import design_lqr, lqr_commands
 from controllers.mixer import mix
-from controllers.reference import ReferenceGenerator
+from controllers.pid import PIDController, design_pid
+from controllers.reference import ReferenceGenerator, acceleration_limit
+from controllers.vehicle import vehicle_params
 from swarm_mj.paths import vehicle_path
 from swarm_mj.planning.planner import Planner
 from swarm_mj.record import IterationRecord
@@ -26,6 +28,9 @@ from swarm_mj.scenario import Scenario, ScenarioError
 # unbounded jumps cannot be flown; 1.5 m/s is above the tracking paths' peak speed (1.3).
 DEFAULT_MAX_SPEED = 1.5
 RECORD_HZ = 50.0  # rate of the full-state record (for videos)
+FAR_FROM_REFERENCE = 0.15  # m, Crazyswarm2's simulated-flight tolerance
+RUNAWAY_SPEED = 50.0  # m/s: no quadrotor of this kind flies this fast (a runaway)
+CONTACT_DEBOUNCE = 0.02  # s: a contact lost for less than this and found again is the same one
 
 
 def physical_scenario(scenario: Scenario) -> Scenario:
@@ -49,9 +54,7 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
     path = vehicle_path(scenario.swarm.vehicle)
     vehicle = mujoco.MjModel.from_xml_path(str(path))
     timestep = scenario.physics.timestep or vehicle.opt.timestep
-    vehicle.opt.timestep = timestep  # the LQR is designed for the step it runs at
-    design = design_lqr(vehicle)
-    params = design.params
+    vehicle.opt.timestep = timestep  # the controllers are designed for the step they run at
     scene = build_swarm_scene(path, x0, scenario.obstacles)
     model = scene.model
     model.opt.timestep = timestep
@@ -69,17 +72,21 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
     rate_idx = scene.qvel_adr[:, None] + np.arange(3, 6)
     mujoco.mj_forward(model, data)
 
+    control = make_controller(controller, vehicle, n, dt)
+    params = control.params
     rotors = RotorForces(params, scene.body_ids, scene.qpos_adr, dt)  # starts at hover
     planner = Planner(scenario, x0, rng)
-    ref = ReferenceGenerator(x0, scenario.planner.dt, scenario.planner.max_speed)
+    ref = ReferenceGenerator(
+        x0, scenario.planner.dt, dt, scenario.planner.max_speed, acceleration_limit(params)
+    )
 
     k_total = scenario.iterations
     record_every = max(1, round(1.0 / (RECORD_HZ * dt)))
     record = IterationRecord(k_total, n, scenario.planner.dt, data.qpos[pos_idx])
-    states, state_t = [], []
+    states, state_t, state_err = [], [], []
     contacts = _ContactCounter(scene, dt)
     status = {"status": "ok"}
-    sq_err, samples = 0.0, 0
+    sq_err, samples, far = 0.0, 0, 0
 
     for k in range(k_total):
         if progress is not None:
@@ -89,20 +96,18 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
         rotors.lost = ~planner.active  # a lost vehicle's motors stop
         ref.new_waypoint(out.positions)
         for s in range(steps):
-            p_ref, v_ref, a_ref = ref.sample(s * dt)
-            cmd = lqr_commands(
-                design,
+            quat = data.qpos[quat_idx]
+            wrench = control(
                 data.qpos[pos_idx],
-                data.qpos[quat_idx],
+                quat,
                 data.qvel[vel_idx],
                 data.qvel[rate_idx],
                 rotors.thrust,
-                p_ref,
-                v_ref,
-                a_ref,
+                ref.position,
+                ref.velocity,
+                ref.acceleration,
             )
             # Through the mixer: when rotors saturate, thrust and roll/pitch come first.
-            wrench = cmd @ params.allocation.T
             cmd = mix(
                 wrench[:, 0], wrench[:, 1:], params.allocation, params.thrust_min, params.thrust_max
             )
@@ -110,15 +115,20 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
             mujoco.mj_step(model, data)
             if any(data.warning[w].number for w in _INSTABILITY):
                 break  # MuJoCo has reset the state: stop before recording it
-            err = data.qpos[pos_idx] - ref.sample((s + 1) * dt)[0]  # where it should be now
-            live = planner.active
-            sq_err += float(np.einsum("ni,ni->", err[live], err[live]))
-            samples += int(live.sum())
-            contacts.update(data, k * steps + s + 1)
             step = k * steps + s + 1
+            err = data.qpos[pos_idx] - ref.step()[0]  # where it should be now
+            live = planner.active
+            err_sq = np.einsum("ni,ni->n", err[live], err[live])
+            sq_err += float(err_sq.sum())
+            far += int(np.count_nonzero(err_sq > FAR_FROM_REFERENCE**2))
+            samples += int(live.sum())
+            contacts.update(data, step)
+            if status["status"] == "ok":
+                status = _vehicle_failure(data, quat_idx, vel_idx, live, k, step * dt)
             if step % record_every == 0:
                 states.append(data.qpos[np.c_[pos_idx, quat_idx]].copy())
                 state_t.append(step * dt)
+                state_err.append(np.linalg.norm(err, axis=1))
         bad = _diverged_agent(data, scene.qpos_adr, scene.qvel_adr)
         if bad is not None:
             status = {"status": "diverged", "iteration": k, "agent": bad}
@@ -127,12 +137,8 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
             break
         record.reached(k, data.qpos[pos_idx], planner.active)
         if status["status"] == "ok":
-            up = quat_to_mat(data.qpos[quat_idx])[:, 2, 2]
-            flipped = np.flatnonzero((up < 0.0) & planner.active)
             grounded = [a for a in contacts.grounded() if planner.active[a]]
-            if flipped.size:
-                status = {"status": "flipped", "iteration": k, "agent": int(flipped[0])}
-            elif grounded:
+            if grounded:
                 status = {"status": "ground", "iteration": k, "agent": int(grounded[0])}
     if progress is not None:
         progress.update(k_total)
@@ -140,12 +146,65 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
     trajectory = record.as_dict(planner.slots)
     trajectory["state_time_s"] = np.asarray(state_t)
     trajectory["states"] = np.asarray(states).reshape(-1, n, 7)  # x y z qw qx qy qz, RECORD_HZ
+    trajectory["tracking_error"] = np.asarray(state_err).reshape(-1, n)  # m, from the reference
     extra = {
         "tracking_rmse": float(np.sqrt(sq_err / max(samples, 1))),
+        # Crazyswarm2's simulated flight test: the share of samples off the reference.
+        "far_from_reference_share": far / max(samples, 1),
         "controller": controller,
         "physics_dt_s": dt,
     }
     return trajectory, planner, status, contacts.summary(), extra
+
+
+class make_controller:
+    """The named controller for N vehicles, designed on the single-vehicle `model`:
+    a callable from the measured state and the references to the wrench (N, 4)
+    [collective thrust, body torques] that the mixer turns into rotor thrusts."""
+
+    def __init__(self, name: str, model, n: int, dt: float):
+        self.name = name
+        if name == "lqr":
+            self.design = design_lqr(model)
+            self.params = self.design.params
+        else:
+            self.params = vehicle_params(model)
+            self.pid = PIDController(design_pid(self.params), n, dt)
+
+    def __call__(self, position, quat, velocity, rate, thrust, p_ref, v_ref, a_ref):
+        if self.name == "lqr":
+            cmd = lqr_commands(
+                self.design, position, quat, velocity, rate, thrust, p_ref, v_ref, a_ref
+            )
+            return cmd @ self.params.allocation.T
+        rot = quat_to_mat(quat)
+        return self.pid.update(position, rot, velocity, rate, p_ref, v_ref, a_ref)
+
+
+def _vehicle_failure(data, quat_idx, vel_idx, live, iteration: int, time_s: float) -> dict:
+    """Status "ok", or what went wrong with a live vehicle at this physics step:
+    upside down ("flipped"), or faster than any quadrotor flies ("diverged", a
+    runaway MuJoCo does not flag because the state is still finite)."""
+    q = data.qpos[quat_idx]
+    up = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2)  # world z of the body z axis
+    flipped = np.flatnonzero((up < 0.0) & live)
+    if flipped.size:
+        return {
+            "status": "flipped",
+            "iteration": iteration,
+            "agent": int(flipped[0]),
+            "time_s": round(time_s, 9),
+        }
+    v = data.qvel[vel_idx]
+    fast = np.flatnonzero((np.einsum("ni,ni->n", v, v) > RUNAWAY_SPEED**2) & live)
+    if fast.size:
+        return {
+            "status": "diverged",
+            "iteration": iteration,
+            "agent": int(fast[0]),
+            "time_s": round(time_s, 9),
+        }
+    return {"status": "ok"}
 
 
 def _instability_warnings():
@@ -190,7 +249,11 @@ class _ContactCounter:
         self.obstacle[scene.obstacle_geoms] = True
         self.floor = scene.floor_geom
         self.dt = dt
-        self.previous: set[tuple] = set()
+        self.previous: set[tuple] = set()  # contacts at the last step
+        # Last step each contact was seen: one that flickers (a vehicle resting on
+        # the floor, a grazing wall) is one contact, not one per reappearance.
+        self.last_seen: dict[tuple, int] = {}
+        self.debounce = max(1, round(CONTACT_DEBOUNCE / dt))
         self.counts = {"agent_agent": 0, "agent_obstacle": 0, "ground": 0}
         self.events: list[dict] = []
 
@@ -217,7 +280,9 @@ class _ContactCounter:
                     continue
             else:
                 continue
-            if key not in now and key not in self.previous:
+            seen = self.last_seen.get(key)
+            self.last_seen[key] = step
+            if key not in now and (seen is None or step - seen > self.debounce):
                 self.counts[key[0]] += 1
                 if len(self.events) < 50:
                     self.events.append(

@@ -82,6 +82,7 @@ class PlannerSpec:
     potential_unit: float | None = None  # m, paper: unit of the polynomial (default spacing)
     flatten: bool = True  # paper: impose the pattern's plane once the shape is nearly formed
     max_speed: float | None = None  # m/s; unbounded when unset, as in the paper
+    min_altitude: float | None = None  # m, waypoints never lower (default safety_distance)
     feedforward: float = (
         0.5  # consensus: weight of the neighbours last steps (0 = off; 1 is unstable)
     )
@@ -349,6 +350,7 @@ TABLES: dict[str, dict[str, _Check]] = {
         "potential_unit": real(positive=True, hi=1e4),
         "flatten": boolean(),
         "max_speed": real(positive=True, hi=1e3),
+        "min_altitude": real(lo=0.0, hi=1e5),
         "feedforward": real(lo=0.0, hi=1.0),
         "repulsion_range": real(positive=True, hi=1e4),
         "repulsion_gain": real(lo=0.0, hi=1e6),

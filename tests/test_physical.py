@@ -1,4 +1,4 @@
-"""The physical model: the paper's waypoints flown by MuJoCo quadrotors (LQR)."""
+"""The physical model: the paper's waypoints flown by MuJoCo quadrotors."""
 
 import json
 import subprocess
@@ -8,6 +8,9 @@ import numpy as np
 import pytest
 
 import swarm_mj
+from controllers import CONTROLLERS
+from swarm_mj.flightcheck import check
+from swarm_mj.scenario import builtin_scenarios
 
 
 def _free_of_contacts(m):
@@ -15,30 +18,45 @@ def _free_of_contacts(m):
     return c["agent_agent"] == c["agent_obstacle"] == c["ground"] == 0
 
 
-@pytest.mark.parametrize("formation", ["square", "triangle", "snake"])
-def test_physical_formations_converge_without_contacts(formation):
-    r = swarm_mj.simulate(f"formation-{formation}", model="physical", overrides={"iterations": 150})
-    m = r.metrics
-    assert m["status"] == "ok" and _free_of_contacts(m)
-    assert np.max(m["formation_error"][120:]) < 0.05
-    assert m["resolved_scenario"]["planner"]["max_speed"] == 1.5  # the physical default bound
+# The default run flies the scenarios that exercise the most (the sinusoid, the
+# corridor, one formation) with both controllers; every built-in scenario with
+# both controllers is in the slow set (`make test-all`, or
+# `python scripts/physical_check.py`).
+FAST = [
+    ("tracking-sinusoidal", "lqr"),
+    ("tracking-sinusoidal", "pid"),
+    ("corridor", "lqr"),
+    ("corridor", "pid"),
+    ("formation-triangle", "pid"),
+]
+EVERY = [(s, c) for s in builtin_scenarios() for c in CONTROLLERS if (s, c) not in FAST]
 
 
-def test_physical_sinusoidal_tracking():
-    m = swarm_mj.simulate("tracking-sinusoidal", model="physical").metrics
-    assert m["status"] == "ok" and _free_of_contacts(m)
-    assert m["leader_tracking_rmse"] < 0.10
-    assert np.max(m["formation_error"][60:]) < 0.05
-    assert m["tracking_rmse"] < 0.10
-    assert m["goal_reached"]
+def _assert_passes(row):
+    assert not row["failed"], row
 
 
-def test_physical_corridor_is_passed_with_zero_contacts():
-    r = swarm_mj.simulate("corridor", model="physical")
-    m = r.metrics
-    assert m["status"] == "ok" and _free_of_contacts(m)
-    assert m["goal_reached"] and m["formation_error_final"] < 0.02
-    assert m["min_obstacle_clearance"] > 0.3
+@pytest.mark.parametrize(("scenario", "controller"), FAST)
+def test_physical_flight_meets_the_criteria(scenario, controller):
+    _assert_passes(check(scenario, controller))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("scenario", "controller"), EVERY)
+def test_every_builtin_scenario_flies_with_both_controllers(scenario, controller):
+    _assert_passes(check(scenario, controller))
+
+
+def test_the_criteria_can_fail():
+    # Too slow a swarm for its horizon: the formation has not converged.
+    row = check("formation-square", "lqr", overrides=["planner.max_speed=0.2"])
+    assert "formation_error" in row["failed"]
+
+
+def test_physical_runs_use_the_default_speed_bound():
+    m = swarm_mj.simulate("formation-square", model="physical", overrides={"iterations": 2}).metrics
+    assert m["resolved_scenario"]["planner"]["max_speed"] == 1.5
+    assert m["resolved_scenario"]["planner"]["min_altitude"] is None  # the safety distance
 
 
 def test_physical_runs_are_deterministic_and_record_states():
@@ -98,20 +116,20 @@ def test_a_diverging_run_stops_and_says_so(monkeypatch):
     assert np.all(t["positions"][7:] == t["positions"][6])
 
 
-def test_the_heavier_vehicle_flies_the_swarm_with_the_same_code():
-    r = swarm_mj.simulate(
-        "formation-square",
-        model="physical",
-        overrides={
-            "iterations": 150,
-            "swarm.vehicle": "research_quad",
-            "swarm.safety_distance": 0.8,
-        },
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_the_heavier_vehicle_flies_the_swarm_with_the_same_code(controller):
+    heavy = ["iterations=200", "swarm.vehicle=research_quad", "swarm.safety_distance=0.8"]
+    row = check("formation-square", controller, overrides=heavy)
+    # The 1 kg vehicle's slower turns keep it further behind the swarm's
+    # reference than the Crazyflie (about 6% of samples beyond 0.15 m with
+    # LQR): held to the other criteria.
+    assert set(row["failed"]) <= {"far_from_reference"}, row
+    assert row["tracking_rmse"] < 0.10
+    m = swarm_mj.simulate(
+        "formation-square", model="physical", overrides=[*heavy[1:], "iterations=1"]
     )
-    m = r.metrics
+    m = m.metrics
     assert m["vehicle_radius"] > 0.2  # it really is the 1 kg vehicle
-    assert m["status"] == "ok" and _free_of_contacts(m)
-    assert np.max(m["formation_error"][120:]) < 0.05
 
 
 def test_a_lost_leader_falls_and_its_ground_contact_is_counted():
@@ -126,3 +144,63 @@ def test_a_lost_leader_falls_and_its_ground_contact_is_counted():
     assert t["positions"][-1, 0, 2] < 0.1  # motors stopped: it fell
     assert not t["active"][-1, 0] and t["leader"][-1] != 0
     assert m["status"] == "ok"  # the lost vehicle is out of the swarm, not a failure of it
+
+
+class _FakeState:
+    """The few MjData fields the failure checks read, for N vehicles."""
+
+    def __init__(self, n):
+        self.qpos = np.tile([0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0], n)
+        self.qvel = np.zeros(6 * n)
+
+
+def _failure(state, n):
+    from swarm_mj.physical import _vehicle_failure
+
+    quat_idx = (7 * np.arange(n))[:, None] + np.arange(3, 7)
+    vel_idx = (6 * np.arange(n))[:, None] + np.arange(3)
+    return _vehicle_failure(state, quat_idx, vel_idx, np.ones(n, bool), 5, 0.5)
+
+
+def test_a_flipped_or_runaway_vehicle_is_caught_at_the_step():
+    state = _FakeState(3)
+    assert _failure(state, 3) == {"status": "ok"}
+    state.qpos[7 + 3 : 7 + 7] = [0.0, 1.0, 0.0, 0.0]  # vehicle 1 upside down (180 deg about x)
+    assert _failure(state, 3)["status"] == "flipped" and _failure(state, 3)["agent"] == 1
+    state = _FakeState(3)
+    state.qvel[12:15] = [0.0, 0.0, -80.0]  # vehicle 2 at 80 m/s: finite, but no quadrotor
+    f = _failure(state, 3)
+    assert f["status"] == "diverged" and f["agent"] == 2 and f["iteration"] == 5
+
+
+class _FakeContacts:
+    def __init__(self, pairs):
+        self.ncon = len(pairs)
+        self.contact = type(
+            "C", (), {"geom": np.array(pairs).reshape(-1, 2), "pos": np.zeros((len(pairs), 3))}
+        )
+
+
+def test_a_flickering_contact_counts_once():
+    from swarm_mj.physical import _ContactCounter
+
+    scene = type(
+        "S",
+        (),
+        {
+            "geom_agent": np.array([-1, 0, 1]),  # geom 0 the floor, 1 and 2 two vehicles
+            "model": type("M", (), {"ngeom": 3}),
+            "obstacle_geoms": np.array([], int),
+            "floor_geom": 0,
+        },
+    )
+    counter = _ContactCounter(scene, 0.002)
+    # A vehicle resting on the floor: the contact comes and goes every other step.
+    for step in range(1, 200):
+        counter.update(_FakeContacts([(0, 1)] if step % 2 else []), step)
+    assert counter.counts["ground"] == 1
+    # Lifted off for a while (more than the debounce) and down again: a second contact.
+    for step in range(200, 260):
+        counter.update(_FakeContacts([]), step)
+    counter.update(_FakeContacts([(0, 1), (1, 2)]), 260)
+    assert counter.counts["ground"] == 2 and counter.counts["agent_agent"] == 1

@@ -81,6 +81,9 @@ class Planner:
         self.method = pl.method
         self.step_size = pl.step if pl.step is not None else DEFAULT_STEP[pl.method]
         self.max_step = None if pl.max_speed is None else pl.max_speed * pl.dt
+        self.min_altitude = (
+            scenario.swarm.safety_distance if pl.min_altitude is None else pl.min_altitude
+        )
         self.slots = pattern_offsets(
             sw.formation,
             self.n,
@@ -292,7 +295,11 @@ class Planner:
         steps = repulsion.prioritised_step(wanted - x, push, self.max_step)
         steps[self.leader] = repulsion.clip_norm(target - x[self.leader], self.max_step)
         steps[~self.active] = 0.0  # a lost vehicle no longer follows the plan (eq 2)
-        nxt = x + repulsion.clip_norm(self._safety_filter(x + steps) - x, self.max_step)
+        safe = self._safety_filter(x + steps)
+        # The ground is a constraint like any obstacle: a hand-over or a sagging
+        # neighbour must never steer the swarm into it.
+        safe[self.active, 2] = np.maximum(safe[self.active, 2], self.min_altitude)
+        nxt = x + repulsion.clip_norm(safe - x, self.max_step)
         self.previous = x.copy()
         self.previous_waypoints = nxt.copy()
         self.iteration += 1

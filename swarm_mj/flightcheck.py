@@ -1,0 +1,77 @@
+"""The physical layer's acceptance criteria, applied to one flown scenario.
+
+A run passes when all that apply hold:
+  - status "ok" and no MuJoCo contact (agent-agent, agent-obstacle, ground);
+  - formation error after convergence (the largest over the last quarter of
+    the run) below 0.05; formation missions are flown FORMATION_ITERATIONS
+    (their files stop at 80, the paper's Fig. 2 horizon, but the physical
+    swarm, lagging its waypoints, converges later: about iteration 80 instead
+    of 50 for formation-snake);
+  - leader tracking RMSE below 0.10 m along the sinusoidal trajectory;
+  - the goal reached (corridor, aggregation);
+  - Crazyswarm2's simulated flight test: at most 5% of samples more than
+    0.15 m from the reference.
+
+`scripts/physical_check.py` runs it over every built-in scenario.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from swarm_mj.scenario import load_scenario
+from swarm_mj.simulate import simulate
+
+FORMATION_LIMIT = 0.05  # formation error after convergence
+LEADER_LIMIT = 0.10  # m, leader tracking RMSE
+FAR_SHARE_LIMIT = 0.05  # share of samples more than 0.15 m from the reference
+FORMATION_ITERATIONS = 150
+
+
+def check(
+    scenario: str, controller: str, seed: int | None = None, overrides: list[str] | None = None
+) -> dict:
+    """Fly one scenario; returns its numbers and the criteria it failed."""
+    start = time.perf_counter()
+    overrides = list(overrides or [])
+    if load_scenario(scenario).mission.kind == "formation":
+        overrides.insert(0, f"iterations={FORMATION_ITERATIONS}")
+    m = simulate(
+        scenario, model="physical", controller=controller, seed=seed, overrides=overrides
+    ).metrics
+    c = m["collisions"]
+    row = {
+        "scenario": scenario,
+        "controller": controller,
+        "status": m["status"],
+        "contacts": c["agent_agent"] + c["agent_obstacle"] + c["ground"],
+        "formation_error_late": None,
+        "leader_tracking_rmse": m.get("leader_tracking_rmse"),
+        "tracking_rmse": m["tracking_rmse"],
+        "far_from_reference_share": m["far_from_reference_share"],
+        "goal_reached": m.get("goal_reached"),
+        "min_obstacle_clearance": m.get("min_obstacle_clearance"),
+        "wall_s": round(time.perf_counter() - start, 1),
+    }
+    if m.get("formation_error") is not None:
+        err = np.asarray(m["formation_error"])
+        row["formation_error_late"] = float(err[-max(1, len(err) // 4) :].max())
+    failed = []
+    if row["status"] != "ok":
+        failed.append("status")
+    if row["contacts"]:
+        failed.append("contacts")
+    if row["formation_error_late"] is not None and row["formation_error_late"] >= FORMATION_LIMIT:
+        failed.append("formation_error")
+    # The issue's bound is for the sinusoid; the others are reported.
+    sinusoid = m["resolved_scenario"]["mission"].get("trajectory") == "sinusoidal"
+    if sinusoid and row["leader_tracking_rmse"] >= LEADER_LIMIT:
+        failed.append("leader_tracking")
+    if row["goal_reached"] is False:
+        failed.append("goal")
+    if row["far_from_reference_share"] > FAR_SHARE_LIMIT:
+        failed.append("far_from_reference")
+    row["failed"] = failed
+    return row

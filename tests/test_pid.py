@@ -1,0 +1,106 @@
+"""Cascaded PID: gains placed on the compiled model's hover linearisation."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from controllers.lqr import design_lqr
+from controllers.pid import ERROR_LIMITS, LAG_SPEEDUP, PIDController, design_pid
+from controllers.vehicle import vehicle_params
+from swarm_mj.paths import vehicle_path
+
+
+def _plant(vehicle):
+    """g and the motor lag as MuJoCo's own linearisation of one physics step sees them."""
+    model = mujoco.MjModel.from_xml_path(str(vehicle_path(vehicle)))
+    lin = design_lqr(model)
+    dt = model.opt.timestep
+    g = lin.A[6, 4] / dt  # pitch -> x acceleration
+    tau = -dt / np.log1p(-lin.B[12, 0])  # rotor command -> thrust blend per step
+    return vehicle_params(model), g, tau
+
+
+def _assert_same_roots(actual, desired):
+    """Each desired root has its own actual root within 1e-6 (order-free)."""
+    actual = list(actual)
+    for root in desired:
+        nearest = int(np.argmin(np.abs(np.array(actual) - root)))
+        assert abs(actual.pop(nearest) - root) < 1e-6 * max(1.0, abs(root))
+
+
+@pytest.mark.parametrize("vehicle", ["crazyflie", "research_quad"])
+def test_the_linearised_cascade_has_the_placed_poles(vehicle):
+    params, g, tau = _plant(vehicle)
+    gains = design_pid(params)
+    assert gains.design_lag == pytest.approx(tau, rel=1e-4)
+    kp, kd, _ = gains.lateral
+    ka, kr, kdd = gains.attitude[0], gains.rate[0], gains.rate_derivative
+    # States x, v, theta, omega, alpha (lagged angular acceleration).
+    lateral = np.array(
+        [
+            [0, 1, 0, 0, 0],
+            [0, 0, g, 0, 0],
+            [0, 0, 0, 1, 0],
+            [0, 0, 0, 0, 1],
+            [-kr * ka * kp / g, -kr * ka * kd / g, -kr * ka, -kr, -kdd - 1],
+        ]
+    )
+    lateral[4] /= tau
+    _assert_same_roots(np.linalg.eigvals(lateral), gains.poles["lateral"])
+    pole_sum = -gains.poles["lateral"].real.sum()
+    assert 1 / tau * (1 - 1e-6) <= pole_sum <= LAG_SPEEDUP / tau * (1 + 1e-6)
+    # The attitude loop asks at most the rotors' angular acceleration at full tilt.
+    tilt = np.arctan(ERROR_LIMITS["tilt_acceleration"])
+    assert kr * ka * tilt <= gains.angular_acceleration_limit[:2].min() * (1 + 1e-9) or (
+        pole_sum == pytest.approx(1 / tau)
+    )
+    kp, kd, _ = gains.vertical
+    kdd_z = gains.vertical_acceleration
+    vertical = np.array([[0, 1, 0], [0, 0, 1], [-kp / tau, -kd / tau, -(1 + kdd_z) / tau]])
+    _assert_same_roots(np.linalg.eigvals(vertical), gains.poles["vertical"])
+    ka, kr = gains.attitude[2], gains.rate[2]
+    yaw = np.array([[0, 1, 0], [0, 0, 1], [-kr * ka / tau, -kr / tau, -(1 + kdd) / tau]])
+    _assert_same_roots(np.linalg.eigvals(yaw), gains.poles["yaw"])
+    for poles in gains.poles.values():
+        assert np.all(poles.real < 0)
+
+
+def test_faster_motors_and_more_authority_give_faster_loops():
+    cf = vehicle_params(mujoco.MjModel.from_xml_path(str(vehicle_path("crazyflie"))))
+
+    def variant(**changes):
+        return design_pid(cf.__class__(**{**cf.__dict__, **changes})).poles["lateral"]
+
+    strong = {"inertia": cf.inertia / 100}  # authority to spare: the lag alone sets it
+    np.testing.assert_allclose(
+        variant(motor_tau=cf.motor_tau / 2, **strong), 2 * variant(**strong), rtol=1e-9
+    )
+    # With its real rotors, halving the lag speeds the loop up less: the
+    # rotors' angular acceleration caps it.
+    faster = -variant(motor_tau=cf.motor_tau / 2).real.sum()
+    nominal = -variant().real.sum()
+    assert nominal < faster < 2 * nominal
+
+
+def test_hover_needs_exactly_m_g_and_no_torque():
+    params = vehicle_params(mujoco.MjModel.from_xml_path(str(vehicle_path("crazyflie"))))
+    pid = PIDController(design_pid(params), 3, params.timestep)
+    p = np.tile([0.0, 0.0, 1.0], (3, 1))
+    zero = np.zeros((3, 3))
+    wrench = pid.update(p, np.tile(np.eye(3), (3, 1, 1)), zero, zero, p, zero, zero)
+    np.testing.assert_allclose(wrench[:, 0], params.mass * params.gravity)
+    np.testing.assert_allclose(wrench[:, 1:], 0.0, atol=1e-15)
+
+
+def test_the_position_loop_runs_at_100_hz():
+    params = vehicle_params(mujoco.MjModel.from_xml_path(str(vehicle_path("crazyflie"))))
+    pid = PIDController(design_pid(params), 1, params.timestep)
+    assert pid.position_every * params.timestep == pytest.approx(0.01)
+    p, zero, eye = np.array([[0.0, 0, 1]]), np.zeros((1, 3)), np.eye(3)[None]
+    first = pid.update(p, eye, zero, zero, p, zero, zero)
+    # The reference moves, but the held position-loop output does not change
+    # until the next 100 Hz tick.
+    moved = p + [[0.0, 0.0, 0.1]]
+    held = [pid.update(p, eye, zero, zero, moved, zero, zero)[0, 0] for _ in range(4)]
+    np.testing.assert_allclose(held, first[0, 0])
+    assert pid.update(p, eye, zero, zero, moved, zero, zero)[0, 0] > first[0, 0]
