@@ -5,7 +5,8 @@ The linearisation is MuJoCo's own: `mjd_transitionFD` differentiates one
 physics step of the vehicle's MJCF (rotor actuators and their lag included)
 at hover, giving the discrete-time A (16 x 16) and B (16 x 4) of the state
 [position (3), rotation vector (3), linear velocity (3, world),
-angular velocity (3, body), rotor thrusts (4)] and the rotor commands.
+angular velocity (3, body), rotor thrusts (4)] and the rotor commands (12 x 12
+and no rotor states for a vehicle whose rotors have no lag).
 `control.dlqr` turns Bryson's-rule weights into the gain K. Nothing here is
 tuned for one vehicle: the weights are tolerances in SI units.
 """
@@ -34,7 +35,7 @@ class LQRTolerances:
 
 @dataclass(frozen=True)
 class LQRDesign:
-    gain: np.ndarray  # (4, 16) K, u = u_hover - K x
+    gain: np.ndarray  # (4, 16) K, u = u_hover - K x; (4, 12) for rotors without lag
     hover_command: np.ndarray  # (4,) N per rotor
     A: np.ndarray  # (16, 16) discrete-time, one physics step
     B: np.ndarray  # (16, 4)
@@ -54,16 +55,22 @@ class LQRDesign:
 def design_lqr(model: mujoco.MjModel, tolerances: LQRTolerances = LQRTolerances()) -> LQRDesign:
     """Linearise the single-vehicle `model` at hover and solve the discrete LQR."""
     params = vehicle_params(model)
-    if model.nv != 6 or model.na != 4:
-        raise ValueError("design_lqr needs the model of one vehicle: a free joint and 4 rotors")
+    if model.nv != 6 or model.na not in (0, 4):
+        raise ValueError(
+            "design_lqr needs the model of one vehicle: a free joint and 4 rotors, "
+            "all lagged or none"
+        )
     data = mujoco.MjData(model)
     hover = params.hover_rotor_thrusts
     data.qpos[:] = [0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0]
-    data.act[:] = hover
+    if model.na:
+        data.act[:] = hover
     data.ctrl[:] = hover
     mujoco.mj_forward(model, data)
-    a = np.zeros((16, 16))
-    b = np.zeros((16, 4))
+    # State: 12 rigid-body deviations, then the 4 lagged rotor thrusts if any.
+    nx = 12 + model.na
+    a = np.zeros((nx, nx))
+    b = np.zeros((nx, 4))
     mujoco.mjd_transitionFD(model, data, 1e-6, True, a, b, None, None)
     t = tolerances
     q = np.diag(
@@ -73,7 +80,7 @@ def design_lqr(model: mujoco.MjModel, tolerances: LQRTolerances = LQRTolerances(
                 np.full(3, t.angle**-2),
                 np.full(3, t.velocity**-2),
                 np.full(3, t.rate**-2),
-                np.zeros(4),  # rotor thrusts are penalised through the input
+                np.zeros(model.na),  # rotor thrusts are penalised through the input
             ]
         )
     )
@@ -144,16 +151,15 @@ def lqr_commands(
         [-ref_acceleration[:, 1] / g, ref_acceleration[:, 0] / g, np.zeros(len(position))]
     )
     ref_thrust = design.hover_command + ref_acceleration[:, 2:3] * design.thrust_per_acceleration
-    deviation = np.concatenate(
-        [
-            position - ref_position,
-            rotation_vector(quat_wxyz) - ref_angle,
-            velocity - ref_velocity,
-            body_rate,
-            thrust - ref_thrust,
-        ],
-        axis=1,
-    )
+    parts = [
+        position - ref_position,
+        rotation_vector(quat_wxyz) - ref_angle,
+        velocity - ref_velocity,
+        body_rate,
+    ]
+    if design.gain.shape[1] > 12:  # lagged rotors: their thrusts are states too
+        parts.append(thrust - ref_thrust)
+    deviation = np.concatenate(parts, axis=1)
     command = ref_thrust - deviation @ design.gain.T
     # The linear law asks for vertical force; a tilted vehicle gets only cos(tilt)
     # of its thrust upwards, so the collective is divided by it (up to 60 degrees).

@@ -108,6 +108,11 @@ SUMMARY = (
     ("sim_time_s", "{:.1f} s"),
     ("wall_time_s", "{:.3f} s"),
 )
+# Printed for physical runs only.
+PHYSICAL_SUMMARY = (
+    ("tracking_rmse", "{:.3f} m"),
+    ("far_from_reference_share", "{:.1%}"),
+)
 
 
 def _check_out(out: Path | None, force: bool) -> None:
@@ -144,10 +149,16 @@ def _run(args) -> int:
         print(json.dumps(result.metrics))
         return 0
     m = result.metrics
-    print(f"{m['scenario']} ({m['model']}, {m['method']}, seed {m['seed']}, {m['agents']} agents)")
-    for key, fmt in SUMMARY:
+    model = m["model"] if m["model"] == "ideal" else f"{m['model']} {m['controller']}"
+    print(f"{m['scenario']} ({model}, {m['method']}, seed {m['seed']}, {m['agents']} agents)")
+    rows = SUMMARY + (PHYSICAL_SUMMARY if m["model"] == "physical" else ())
+    for key, fmt in rows:
         value = m[key]
-        print(f"  {key:<25} {'-' if value is None else fmt.format(value)}")
+        text = "-" if value is None else fmt.format(value)
+        if key == "status" and value != "ok":  # say where and when it went wrong
+            where = [f"{k} {m[k]}" for k in ("agent", "iteration", "time_s") if k in m]
+            text += f" ({', '.join(where)})"
+        print(f"  {key:<25} {text}")
     c = m["collisions"]
     print(
         f"  {'collisions':<25} agent-agent {c['agent_agent']}, "

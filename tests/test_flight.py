@@ -1,10 +1,14 @@
 """Both controllers fly both built-in vehicles with the same code and no
 vehicle-specific gains: hover, 1 m steps, and the same path at 1 kHz as at 500 Hz."""
 
+import re
+
+import mujoco
 import numpy as np
 import pytest
-from flight import fly, load, step_response
 
+from swarm_mj.flightcheck import fly, load, step_response
+from swarm_mj.paths import vehicle_path
 from swarm_mj.planning.trajectories import trajectory_point
 
 VEHICLES = ("crazyflie", "research_quad")
@@ -55,3 +59,18 @@ def test_pid_integral_removes_the_offset_of_an_unmodelled_payload():
     heavy.body_mass[1] *= 1.10
     trace = fly(heavy, "pid", HOVER, 15.0, design_model=nominal)
     assert np.abs(trace[-500:] - HOVER).max() < 0.01
+
+
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_a_vehicle_whose_rotors_have_no_lag_flies_too(controller):
+    # A user's MJCF may declare thrust actuators without dynamics (na = 0):
+    # the LQR then has 12 states, the PID designs for a lag of a few steps.
+    xml = vehicle_path("crazyflie").read_text()
+    xml = xml.replace('dyntype="filterexact" dynprm="0.072" ', "")
+    xml = re.sub(r' act="[^"]*"', "", xml)
+    model = mujoco.MjModel.from_xml_string(xml)
+    assert model.na == 0
+    target = HOVER + [1.0, 0.0, 0.0]
+    trace = fly(model, controller, target, 5.0)
+    overshoot, settling = step_response(trace, 0, model.opt.timestep)
+    assert overshoot < 0.10 and settling < 2.5
