@@ -204,3 +204,18 @@ def test_a_flickering_contact_counts_once():
         counter.update(_FakeContacts([]), step)
     counter.update(_FakeContacts([(0, 1), (1, 2)]), 260)
     assert counter.counts["ground"] == 2 and counter.counts["agent_agent"] == 1
+
+
+def test_a_tracking_leader_flies_its_path_whatever_its_lag():
+    # Its waypoints step from its last waypoint, so they are the path itself
+    # (its peak speed, 1.3 m/s, is within the 1.5 m/s bound), not a path slowed
+    # by the vehicle lagging behind it.
+    t = swarm_mj.simulate(
+        "tracking-sinusoidal", model="physical", overrides={"iterations": 40}
+    ).trajectory
+    lead = t["leader"]
+    steady = np.flatnonzero(lead[1:] == lead[:-1]) + 1  # no hand-over at k
+    on_path = t["waypoints"][steady, lead[steady]]
+    np.testing.assert_allclose(on_path, t["leader_target"][steady], atol=1e-12)
+    pos = t["positions"][1:][steady, lead[steady]]
+    assert np.linalg.norm(pos - on_path, axis=1).max() > 0.01  # the vehicle does lag
