@@ -8,6 +8,12 @@ integrator model to MuJoCo quadrotors.
     result.save("runs/square")
 """
 
+import os
+
+# Headless rendering (EGL) unless the user chose a backend: MuJoCo picks it when
+# it is first imported, so this comes before anything that imports it.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
 from swarm_mj.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
 from swarm_mj.simulate import Result, simulate
 

@@ -1,6 +1,7 @@
 """The swarm-mj command line, run as a user would (a subprocess)."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -126,3 +127,13 @@ def test_bad_out_paths_are_refused_before_running(tmp_path, kind):
     assert len(out.stderr.strip().splitlines()) == 1 and "--out" in out.stderr
     assert afile.read_text() == "keep me"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+def test_the_package_chooses_headless_rendering_unless_the_user_did():
+    code = "import os, swarm_mj, mujoco; print(os.environ['MUJOCO_GL'])"
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.strip() == "egl"
+    env["MUJOCO_GL"] = "glfw"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.strip() == "glfw"
