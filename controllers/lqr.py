@@ -19,6 +19,7 @@ import control
 import mujoco
 import numpy as np
 
+from controllers.rows import clip_rows
 from controllers.vehicle import VehicleParams, vehicle_params
 
 
@@ -106,11 +107,6 @@ def design_lqr(model: mujoco.MjModel, tolerances: LQRTolerances = LQRTolerances(
 ERROR_LIMITS = {"position": 0.3, "velocity": 1.0, "acceleration": 0.5}
 
 
-def _clip_rows(v: np.ndarray, limit: float) -> np.ndarray:
-    norm = np.linalg.norm(v, axis=1, keepdims=True)
-    return v * np.minimum(1.0, limit / np.maximum(norm, 1e-12))
-
-
 def rotation_vector(quat_wxyz: np.ndarray) -> np.ndarray:
     """Rotation vectors (N, 3) of unit quaternions (N, 4), the short way round."""
     q = np.where(quat_wxyz[:, :1] < 0.0, -quat_wxyz, quat_wxyz)
@@ -144,9 +140,9 @@ def lqr_commands(
     """
     p = design.params
     g = p.gravity
-    ref_acceleration = _clip_rows(ref_acceleration, ERROR_LIMITS["acceleration"] * g)
-    position = ref_position + _clip_rows(position - ref_position, ERROR_LIMITS["position"])
-    velocity = ref_velocity + _clip_rows(velocity - ref_velocity, ERROR_LIMITS["velocity"])
+    ref_acceleration = clip_rows(ref_acceleration, ERROR_LIMITS["acceleration"] * g)
+    position = ref_position + clip_rows(position - ref_position, ERROR_LIMITS["position"])
+    velocity = ref_velocity + clip_rows(velocity - ref_velocity, ERROR_LIMITS["velocity"])
     ref_angle = np.column_stack(
         [-ref_acceleration[:, 1] / g, ref_acceleration[:, 0] / g, np.zeros(len(position))]
     )

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.rows import clip_rows
 from controllers.vehicle import VehicleParams
 
 # Pole patterns, normalised to real parts of mean 1 (they are scaled to sum to
@@ -161,11 +162,6 @@ def angular_acceleration_authority(params: VehicleParams) -> np.ndarray:
     return (margin @ lever) / np.diag(params.inertia)
 
 
-def _clip_rows(v: np.ndarray, limit: float) -> np.ndarray:
-    norm = np.sqrt(np.einsum("ni,ni->n", v, v))[:, None]
-    return v * np.minimum(1.0, limit / np.maximum(norm, 1e-12))
-
-
 def _sqrt_controller(error: np.ndarray, gain: np.ndarray, accel: np.ndarray) -> np.ndarray:
     """Rate command gain * error near zero, and beyond where that would ask for
     more angular acceleration than `accel` to stop in time, the rate from which
@@ -232,9 +228,9 @@ class PIDController:
                 np.abs(e[:, 2:]) < vertical_limit,
             ]
         )
-        e[:, :2] = _clip_rows(e[:, :2], lateral_limit)
+        e[:, :2] = clip_rows(e[:, :2], lateral_limit)
         e[:, 2] = np.clip(e[:, 2], -vertical_limit, vertical_limit)
-        de = _clip_rows(v_ref - velocity, ERROR_LIMITS["velocity"])
+        de = clip_rows(v_ref - velocity, ERROR_LIMITS["velocity"])
         inside &= np.abs(de) < INTEGRAL_SPEED
         kp = np.array([g.lateral[0], g.lateral[0], g.vertical[0]])
         kd = np.array([g.lateral[1], g.lateral[1], g.vertical[1]])
@@ -243,7 +239,7 @@ class PIDController:
         self.integral = np.where(inside, self.integral + e * period, self.integral)
         bound = INTEGRAL_LIMIT * grav / ki
         self.integral = np.clip(self.integral, -bound, bound)
-        a_ff = _clip_rows(a_ref, ERROR_LIMITS["feedforward"] * grav)
+        a_ff = clip_rows(a_ref, ERROR_LIMITS["feedforward"] * grav)
         a = a_ff + kp * e + kd * de + ki * self.integral
         # The measured vertical acceleration, from the velocity over one period.
         vz = velocity[:, 2].copy()
@@ -251,7 +247,7 @@ class PIDController:
         self._last_vz = vz
         a[:, 2] += g.vertical_acceleration * (a_ff[:, 2] - a_z)
         # Bounded tilt: the horizontal part is clipped, the vertical kept.
-        a[:, :2] = _clip_rows(a[:, :2], ERROR_LIMITS["tilt_acceleration"] * grav)
+        a[:, :2] = clip_rows(a[:, :2], ERROR_LIMITS["tilt_acceleration"] * grav)
         a[:, 2] = np.maximum(a[:, 2], -0.9 * grav)  # never ask to fall freely or invert
         self._acceleration = a
         b3 = a + [0.0, 0.0, grav]

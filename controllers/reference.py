@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from controllers.rows import clip_rows
+
 # Share of the vehicle's acceleration authority the reference may use; the
 # rest is left for the feedback that corrects the errors. 0.5 made the
 # reference lag the waypoints after every hand-over, and the planner's closed
@@ -48,13 +50,6 @@ def acceleration_limit(params) -> float:
     """
     up = float(np.sum(params.thrust_max)) / params.mass - params.gravity
     return REFERENCE_AUTHORITY * min(params.gravity, up)
-
-
-def _clip_rows(v: np.ndarray, limit: float | None) -> np.ndarray:
-    if limit is None:
-        return v
-    norm = np.sqrt(np.einsum("ni,ni->n", v, v))[:, None]
-    return v * np.minimum(1.0, limit / np.maximum(norm, 1e-12))
 
 
 class ReferenceGenerator:
@@ -101,7 +96,7 @@ class ReferenceGenerator:
         """Start the path segment towards `waypoint` (N, 3) from the end of the last one."""
         self.p0, self.v0 = self.p1, self.v1
         self.p1 = np.array(waypoint, dtype=float)
-        self.v1 = _clip_rows((self.p1 - self.p0) / self.period, self.max_speed)
+        self.v1 = clip_rows((self.p1 - self.p0) / self.period, self.max_speed)
         self._t = 0.0
 
     def path(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -128,15 +123,15 @@ class ReferenceGenerator:
         """Advance one dt; returns the reference (position, velocity, acceleration)."""
         self._t += self.dt
         p_path, v_path, a_path = self.path(self._t)
-        v_path = _clip_rows(v_path, self.max_speed)
-        a_path = _clip_rows(a_path, self.max_acceleration)
-        v_cmd = _clip_rows(v_path + self._kp * (p_path - self.position), self.max_speed)
-        a_cmd = _clip_rows(a_path + self._kv * (v_cmd - self.velocity), self.max_acceleration)
-        a = _clip_rows(
+        v_path = clip_rows(v_path, self.max_speed)
+        a_path = clip_rows(a_path, self.max_acceleration)
+        v_cmd = clip_rows(v_path + self._kp * (p_path - self.position), self.max_speed)
+        a_cmd = clip_rows(a_path + self._kv * (v_cmd - self.velocity), self.max_acceleration)
+        a = clip_rows(
             self.acceleration + self._ka * (a_cmd - self.acceleration) * self.dt,
             self.max_acceleration,
         )
-        v = _clip_rows(self.velocity + a * self.dt, self.max_speed)
+        v = clip_rows(self.velocity + a * self.dt, self.max_speed)
         # Where the speed bound cut, the acceleration is what really happened.
         self.acceleration = (v - self.velocity) / self.dt
         self.velocity = v

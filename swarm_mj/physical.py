@@ -186,24 +186,20 @@ def _vehicle_failure(data, quat_idx, vel_idx, live, iteration: int, time_s: floa
     upside down ("flipped"), or faster than any quadrotor flies ("diverged", a
     runaway MuJoCo does not flag because the state is still finite)."""
     q = data.qpos[quat_idx]
-    up = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2)  # world z of the body z axis
-    flipped = np.flatnonzero((up < 0.0) & live)
-    if flipped.size:
-        return {
-            "status": "flipped",
-            "iteration": iteration,
-            "agent": int(flipped[0]),
-            "time_s": round(time_s, 9),
-        }
     v = data.qvel[vel_idx]
-    fast = np.flatnonzero((np.einsum("ni,ni->n", v, v) > RUNAWAY_SPEED**2) & live)
-    if fast.size:
-        return {
-            "status": "diverged",
-            "iteration": iteration,
-            "agent": int(fast[0]),
-            "time_s": round(time_s, 9),
-        }
+    checks = (
+        ("flipped", 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2) < 0.0),  # body z points down
+        ("diverged", np.einsum("ni,ni->n", v, v) > RUNAWAY_SPEED**2),
+    )
+    for status, bad in checks:
+        agents = np.flatnonzero(bad & live)
+        if agents.size:
+            return {
+                "status": status,
+                "iteration": iteration,
+                "agent": int(agents[0]),
+                "time_s": round(time_s, 9),
+            }
     return {"status": "ok"}
 
 
