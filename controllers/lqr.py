@@ -19,7 +19,7 @@ import control
 import mujoco
 import numpy as np
 
-from controllers.rows import clip_rows
+from controllers.rows import body_z_up, clip_rows
 from controllers.vehicle import VehicleParams, vehicle_params
 
 
@@ -159,7 +159,6 @@ def lqr_commands(
     command = ref_thrust - deviation @ design.gain.T
     # The linear law asks for vertical force; a tilted vehicle gets only cos(tilt)
     # of its thrust upwards, so the collective is divided by it (up to 60 degrees).
-    tilt_cos = 1.0 - 2.0 * np.einsum("ni,ni->n", quat_wxyz[:, 1:3], quat_wxyz[:, 1:3])
     collective = command.sum(axis=1)
-    extra = collective * (1.0 / np.clip(tilt_cos, 0.5, 1.0) - 1.0)
+    extra = collective * (1.0 / np.clip(body_z_up(quat_wxyz), 0.5, 1.0) - 1.0)
     return command + extra[:, None] * design.collective_share

@@ -57,9 +57,11 @@ INTEGRAL_SPEED = 0.1
 INTEGRAL_LIMIT = 0.2
 # Saturations before the linear law: the position error is clipped where
 # kp e = kd v for this approach speed (m/s), so far from its reference a
-# vehicle closes in at about that speed whatever its gains; velocity error
-# (m/s); commanded horizontal acceleration (in g, about 27 degrees of tilt:
-# 1.0 g, 45 degrees, put vehicles on the ground in the formation scenarios).
+# vehicle closes in at about that speed whatever its gains; the velocity error
+# (m/s); the fed-forward reference acceleration (in g; 0.8 left 8-10% of
+# samples more than 0.15 m off the reference in the formation scenarios); the
+# whole horizontal acceleration asked for (in g: about 39 degrees of tilt; 0.5
+# left 11-14% off, 1.0 put vehicles on the ground).
 ERROR_LIMITS = {
     "approach_speed": 0.7,
     "velocity": 1.0,
@@ -211,6 +213,11 @@ class PIDController:
         self._steps = 0
         self._last_rate: np.ndarray | None = None
         self._last_vz: np.ndarray | None = None
+        # Per-axis gains [x, y, z] of the position loop.
+        self._kp, self._kd, self._ki = (
+            np.array([lat, lat, vert])
+            for lat, vert in zip(gains.lateral, gains.vertical, strict=True)
+        )
         speed = ERROR_LIMITS["approach_speed"]
         self.position_limit = (  # m, horizontal and vertical
             speed * gains.lateral[1] / gains.lateral[0],
@@ -232,9 +239,7 @@ class PIDController:
         e[:, 2] = np.clip(e[:, 2], -vertical_limit, vertical_limit)
         de = clip_rows(v_ref - velocity, ERROR_LIMITS["velocity"])
         inside &= np.abs(de) < INTEGRAL_SPEED
-        kp = np.array([g.lateral[0], g.lateral[0], g.vertical[0]])
-        kd = np.array([g.lateral[1], g.lateral[1], g.vertical[1]])
-        ki = np.array([g.lateral[2], g.lateral[2], g.vertical[2]])
+        kp, kd, ki = self._kp, self._kd, self._ki
         period = self.position_every * self.dt
         self.integral = np.where(inside, self.integral + e * period, self.integral)
         bound = INTEGRAL_LIMIT * grav / ki
@@ -254,9 +259,7 @@ class PIDController:
         b3 /= np.linalg.norm(b3, axis=1, keepdims=True)
         self._b3_des = b3
 
-    def update(
-        self, position, rot, velocity, body_rate, p_ref, v_ref, a_ref, j_ref=None
-    ) -> np.ndarray:
+    def update(self, position, rot, velocity, body_rate, p_ref, v_ref, a_ref) -> np.ndarray:
         """Wrench (N, 4): collective thrust (N) and body torques (N m), for the mixer.
 
         position, velocity (N, 3) world; rot (N, 3, 3) body-to-world; body_rate

@@ -24,9 +24,9 @@ import time
 import mujoco
 import numpy as np
 
-from controllers.mixer import mix
 from controllers.reference import ReferenceGenerator
 from swarm_mj.paths import vehicle_path
+from swarm_mj.rotors import quat_to_mat
 from swarm_mj.scenario import load_scenario
 from swarm_mj.simulate import simulate
 
@@ -94,11 +94,11 @@ def load(vehicle: str, timestep: float | None = None) -> mujoco.MjModel:
     return model
 
 
-def fly(model, controller, reference, seconds, design_model=None):
+def fly(model, controller, reference, seconds, design_model=None, period=0.1):
     """Positions (steps, 3) after each physics step from the hover keyframe.
 
     reference: a fixed position (3,), or a function k -> waypoint (3,) called
-    every 0.1 s and smoothed by the reference generator, as in the swarm.
+    every `period` s and smoothed by the reference generator, as in the swarm.
     design_model: the model the controller is designed on (default: `model`).
     """
     dt = model.opt.timestep
@@ -107,10 +107,11 @@ def fly(model, controller, reference, seconds, design_model=None):
     from swarm_mj.physical import make_controller
 
     control = make_controller(controller, design_model or model, 1, dt)
-    p = control.params
     zero = np.zeros((1, 3))
-    ref = ReferenceGenerator(data.qpos[None, :3].copy(), 0.1, dt) if callable(reference) else None
-    steps_per_waypoint = round(0.1 / dt)
+    ref = (
+        ReferenceGenerator(data.qpos[None, :3].copy(), period, dt) if callable(reference) else None
+    )
+    steps_per_waypoint = round(period / dt)
     trace = []
     for step in range(round(seconds / dt)):
         if ref is None:
@@ -119,17 +120,18 @@ def fly(model, controller, reference, seconds, design_model=None):
             if step % steps_per_waypoint == 0:
                 ref.new_waypoint(np.asarray(reference(step // steps_per_waypoint + 1))[None])
             p_ref, v_ref, a_ref = ref.position, ref.velocity, ref.acceleration
-        wrench = control(
+        quat = data.qpos[None, 3:7]
+        data.ctrl[:] = control(
             data.qpos[None, :3],
-            data.qpos[None, 3:7],
+            quat,
+            quat_to_mat(quat),
             data.qvel[None, :3],
             data.qvel[None, 3:6],
             data.act[None],
             p_ref,
             v_ref,
             a_ref,
-        )
-        data.ctrl[:] = mix(wrench[:, 0], wrench[:, 1:], p.allocation, p.thrust_min, p.thrust_max)[0]
+        )[0]
         mujoco.mj_step(model, data)
         if ref is not None:
             ref.step()

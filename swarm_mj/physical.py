@@ -17,6 +17,7 @@ from controllers.lqr import design_lqr, lqr_commands
 from controllers.mixer import mix
 from controllers.pid import PIDController, design_pid
 from controllers.reference import ReferenceGenerator, acceleration_limit
+from controllers.rows import body_z_up
 from controllers.vehicle import vehicle_params
 from swarm_mj.paths import vehicle_path
 from swarm_mj.planning.planner import Planner
@@ -97,9 +98,11 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
         ref.new_waypoint(out.positions)
         for s in range(steps):
             quat = data.qpos[quat_idx]
-            wrench = control(
+            rot = quat_to_mat(quat)  # once per step, for the controller and the rotors
+            cmd = control(
                 data.qpos[pos_idx],
                 quat,
+                rot,
                 data.qvel[vel_idx],
                 data.qvel[rate_idx],
                 rotors.thrust,
@@ -107,11 +110,7 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
                 ref.velocity,
                 ref.acceleration,
             )
-            # Through the mixer: when rotors saturate, thrust and roll/pitch come first.
-            cmd = mix(
-                wrench[:, 0], wrench[:, 1:], params.allocation, params.thrust_min, params.thrust_max
-            )
-            rotors.apply(data, cmd)
+            rotors.apply(data, cmd, rot)
             mujoco.mj_step(model, data)
             if any(data.warning[w].number for w in _INSTABILITY):
                 break  # MuJoCo has reset the state: stop before recording it
@@ -157,38 +156,46 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
     return trajectory, planner, status, contacts.summary(), extra
 
 
-class make_controller:
+def make_controller(name: str, model, n: int, dt: float):
     """The named controller for N vehicles, designed on the single-vehicle `model`:
-    a callable from the measured state and the references to the wrench (N, 4)
-    [collective thrust, body torques] that the mixer turns into rotor thrusts."""
+    a callable (position, quat, rot, velocity, rate, rotor thrust, p_ref, v_ref,
+    a_ref) -> rotor thrust commands (N, 4), through the mixer (when rotors
+    saturate, thrust and roll/pitch come first). `.params` is the vehicle's."""
+    return _LQRControl(model) if name == "lqr" else _PIDControl(model, n, dt)
 
-    def __init__(self, name: str, model, n: int, dt: float):
-        self.name = name
-        if name == "lqr":
-            self.design = design_lqr(model)
-            self.params = self.design.params
-        else:
-            self.params = vehicle_params(model)
-            self.pid = PIDController(design_pid(self.params), n, dt)
 
-    def __call__(self, position, quat, velocity, rate, thrust, p_ref, v_ref, a_ref):
-        if self.name == "lqr":
-            cmd = lqr_commands(
-                self.design, position, quat, velocity, rate, thrust, p_ref, v_ref, a_ref
-            )
-            return cmd @ self.params.allocation.T
-        rot = quat_to_mat(quat)
-        return self.pid.update(position, rot, velocity, rate, p_ref, v_ref, a_ref)
+class _LQRControl:
+    def __init__(self, model):
+        self.design = design_lqr(model)
+        self.params = self.design.params
+
+    def __call__(self, position, quat, rot, velocity, rate, thrust, p_ref, v_ref, a_ref):
+        cmd = lqr_commands(self.design, position, quat, velocity, rate, thrust, p_ref, v_ref, a_ref)
+        return _mix(self.params, cmd @ self.params.allocation.T)
+
+
+class _PIDControl:
+    def __init__(self, model, n: int, dt: float):
+        self.params = vehicle_params(model)
+        self.pid = PIDController(design_pid(self.params), n, dt)
+
+    def __call__(self, position, quat, rot, velocity, rate, thrust, p_ref, v_ref, a_ref):
+        return _mix(
+            self.params, self.pid.update(position, rot, velocity, rate, p_ref, v_ref, a_ref)
+        )
+
+
+def _mix(p, wrench: np.ndarray) -> np.ndarray:
+    return mix(wrench[:, 0], wrench[:, 1:], p.allocation, p.thrust_min, p.thrust_max)
 
 
 def _vehicle_failure(data, quat_idx, vel_idx, live, iteration: int, time_s: float) -> dict:
     """Status "ok", or what went wrong with a live vehicle at this physics step:
     upside down ("flipped"), or faster than any quadrotor flies ("diverged", a
     runaway MuJoCo does not flag because the state is still finite)."""
-    q = data.qpos[quat_idx]
     v = data.qvel[vel_idx]
     checks = (
-        ("flipped", 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2) < 0.0),  # body z points down
+        ("flipped", body_z_up(data.qpos[quat_idx]) < 0.0),
         ("diverged", np.einsum("ni,ni->n", v, v) > RUNAWAY_SPEED**2),
     )
     for status, bad in checks:

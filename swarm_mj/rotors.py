@@ -65,12 +65,16 @@ class RotorForces:
         self.thrust = hover if thrust is None else np.array(thrust, float)
         self.lost = np.zeros(n, dtype=bool)  # vehicles whose motors have stopped
 
-    def apply(self, data: mujoco.MjData, command: np.ndarray) -> None:
+    def apply(
+        self, data: mujoco.MjData, command: np.ndarray, rot: np.ndarray | None = None
+    ) -> None:
         """Write this step's wrench into `data.xfrc_applied`, then advance the lag.
 
         `command` (N, 4) is the commanded rotor thrust (N); call before `mj_step`.
+        `rot` (N, 3, 3): the vehicles' present orientations, if already computed.
         """
-        rot = quat_to_mat(data.qpos[self.quat_idx])
+        if rot is None:
+            rot = quat_to_mat(data.qpos[self.quat_idx])
         total = self.thrust.sum(axis=1)
         torque_body = self.thrust @ self.torque_map.T
         data.xfrc_applied[self.body_ids, :3] = rot[:, :, 2] * total[:, None]
