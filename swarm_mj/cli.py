@@ -2,8 +2,13 @@
 
     swarm-mj list
     swarm-mj show SCENARIO [--set KEY=VALUE ...]
-    swarm-mj run SCENARIO [--model ideal|physical] [--controller lqr] [--seed N]
-                 [--set KEY=VALUE ...] [--out DIR] [--json]
+    swarm-mj run SCENARIO [--model ideal|physical] [--controller lqr|pid] [--seed N]
+                 [--set KEY=VALUE ...] [--out DIR [--video]] [--json]
+    swarm-mj compare SCENARIO [--controller lqr|pid|both] [--seed N]
+                 [--set KEY=VALUE ...] [--out DIR] [--video]
+
+Video options (run and compare): --camera chase|overview|both, --size WxH,
+--fps N, --speed X (simulated seconds per second of video).
 
 User errors (a bad scenario, flag or path) print one line on stderr and exit
 with status 2; nothing is written. Unexpected errors exit 1 and leave the
@@ -21,6 +26,8 @@ import traceback
 from pathlib import Path
 
 from controllers import CONTROLLERS
+from swarm_mj.output import staged_folder
+from swarm_mj.render import CAMERAS, VideoOptions, video_name
 from swarm_mj.scenario import (
     ScenarioError,
     builtin_scenarios,
@@ -37,10 +44,10 @@ class _Parser(argparse.ArgumentParser):
     """argparse, but with our one-line error format."""
 
     def error(self, message: str):
-        raise SystemExit(_fail(f"{message} (see '{self.prog} --help')"))
+        raise SystemExit(fail(f"{message} (see '{self.prog} --help')"))
 
 
-def _fail(message: str) -> int:
+def fail(message: str) -> int:
     print(f"swarm-mj: error: {message}", file=sys.stderr)
     return EXIT_USER_ERROR
 
@@ -82,7 +89,84 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, help="write metrics.json and trajectory.npz here")
     run.add_argument("--force", action="store_true", help="replace an existing --out folder")
     run.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
+    add_video_arguments(run, "render video.mp4 into --out after the run (default: no video)")
+
+    cmp = sub.add_parser(
+        "compare", help="run the ideal and the physical model(s) and report their differences"
+    )
+    cmp.add_argument("scenario", help="built-in name or path to a TOML file")
+    cmp.add_argument(
+        "--controller",
+        choices=(*CONTROLLERS, "both"),
+        default="both",
+        help="physical model's controller(s); default: both",
+    )
+    cmp.add_argument("--seed", type=_seed, help="replace the scenario's seed")
+    cmp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    cmp.add_argument(
+        "--out", type=Path, help="output folder (default: compare-NAME in the current folder)"
+    )
+    cmp.add_argument("--force", action="store_true", help="replace an existing --out folder")
+    cmp.add_argument("--json", action="store_true", help="print comparison.json on stdout")
+    add_video_arguments(cmp, "render a video of every run (default: no video)")
     return parser
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected WIDTHxHEIGHT, e.g. 1280x720, got {text!r}"
+        ) from None
+    if w < 16 or h < 16 or w % 2 or h % 2 or w > 7680 or h > 4320:
+        raise argparse.ArgumentTypeError(
+            f"expected an even width and height from 16 to 7680x4320, got {text!r}"
+        )
+    return w, h
+
+
+def _positive(kind, low: float, high: float):
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"expected {low:g} to {high:g}, got {text}")
+        return value
+
+    return parse
+
+
+def add_video_arguments(
+    parser, help_text: str, *, video: bool = False, camera: str = "chase", speed: float = 1.0
+) -> None:
+    """The video flags (--video/--no-video, --camera, --size, --fps, --speed)."""
+    group = parser.add_argument_group("video")
+    group.add_argument(
+        "--video", action=argparse.BooleanOptionalAction, default=video, help=help_text
+    )
+    group.add_argument(
+        "--camera", choices=(*CAMERAS, "both"), default=camera, help=f"default: {camera}"
+    )
+    group.add_argument("--size", type=_size, default=(1280, 720), help="default: 1280x720")
+    group.add_argument("--fps", type=_positive(int, 1, 240), default=30, help="default: 30")
+    group.add_argument(
+        "--speed",
+        type=_positive(float, 0.01, 100),
+        default=speed,
+        help=f"simulated seconds per second of video (default: {speed:g})",
+    )
+
+
+def video_options(args) -> list[VideoOptions]:
+    """The VideoOptions the video flags ask for (one per camera)."""
+    cameras = CAMERAS if args.camera == "both" else (args.camera,)
+    w, h = args.size
+    return [
+        VideoOptions(width=w, height=h, fps=args.fps, camera=c, speed=args.speed) for c in cameras
+    ]
 
 
 def _list() -> int:
@@ -134,6 +218,8 @@ def _check_out(out: Path | None, force: bool) -> None:
 
 
 def _run(args) -> int:
+    if args.video and args.out is None:
+        raise ScenarioError("--video: needs --out (the video is written into it)")
     _check_out(args.out, args.force)
     result = simulate(
         args.scenario,
@@ -144,7 +230,12 @@ def _run(args) -> int:
         progress=True,
     )
     if args.out is not None:
-        result.save(args.out, force=args.force)
+        with staged_folder(args.out, force=args.force) as tmp:
+            result.write(tmp)
+            if args.video:
+                label = result.model if result.model == "ideal" else f"physical {args.controller}"
+                for opt in video_options(args):
+                    _render(result, tmp / video_name(opt), opt, label)
     if args.json:
         print(json.dumps(result.metrics))
         return 0
@@ -169,18 +260,54 @@ def _run(args) -> int:
     return 0
 
 
+def _render(result, path: Path, options: VideoOptions, label: str) -> None:
+    from swarm_mj.progress import Progress
+    from swarm_mj.render import frame_times, render_video
+
+    bar = Progress(len(frame_times(result.trajectory, options)), f"render {path.name}")
+    render_video(result.scenario, result.trajectory, path, options, label=label, progress=bar)
+    bar.close()
+
+
+def _compare(args) -> int:
+    from swarm_mj.compare import compare, report_markdown, run_label
+
+    out = args.out if args.out is not None else Path(f"compare-{Path(args.scenario).stem}")
+    _check_out(out, args.force)
+    controllers = CONTROLLERS if args.controller == "both" else (args.controller,)
+    comparison = compare(
+        args.scenario, controllers, seed=args.seed, overrides=args.set, progress=True
+    )
+    videos = {}
+    if args.video:
+        labels = ["ideal"] + [run_label("physical", c) for c in controllers]
+        videos = {label: video_options(args) for label in labels}
+    comparison.write(out, force=args.force, videos=videos, progress=True)
+    if args.json:
+        print((out / "comparison.json").read_text(), end="")
+        return 0
+    data = json.loads((out / "comparison.json").read_text())
+    text = report_markdown(data)
+    print(text[: text.index("## Figures")].rstrip())
+    print(f"\nwritten to {out}/ (report.md, comparison.json, figures, one folder per run)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    commands = {"list": lambda a: _list(), "show": _show, "compare": _compare, "run": _run}
+    return guarded(commands[args.command], args)
+
+
+def guarded(command, args) -> int:
+    """Run `command(args)`: user errors become one line on stderr and exit 2;
+    an unexpected error a short message, exit 1, and the traceback in a log."""
     try:
-        if args.command == "list":
-            return _list()
-        if args.command == "show":
-            return _show(args)
-        return _run(args)
+        return command(args)
     except (ScenarioError, FileExistsError) as exc:
-        return _fail(str(exc))
+        return fail(str(exc))
     except OSError as exc:
-        return _fail(f"{exc.filename or ''}: {exc.strerror or exc}".lstrip(": "))
+        return fail(f"{exc.filename or ''}: {exc.strerror or exc}".lstrip(": "))
     except KeyboardInterrupt:
         print("swarm-mj: interrupted", file=sys.stderr)
         return 130

@@ -64,7 +64,18 @@ def plot_trajectories(result: Result, path: str | Path, *, title: str | None = N
     if s.swarm.formation != "none" and s.agents >= 3:
         outline = _formation_outline(pos[-1, traj["active"][-1]], traj["slots"])
         ax.add_collection3d(Poly3DCollection([outline], alpha=0.25, facecolor="lightcoral"))
-    for o in s.obstacles:
+    _draw_obstacles(ax, s.obstacles)
+    _equal_axes(ax, pos.reshape(-1, 3))
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title(title or f"{s.name} ({result.model}, {s.planner.method}, seed {s.seed})")
+    ax.legend(loc="upper left", fontsize=7)
+    return _save(fig, path)
+
+
+def _draw_obstacles(ax, obstacles) -> None:
+    for o in obstacles:
         if o.kind == "box":
             ax.add_collection3d(
                 Poly3DCollection(
@@ -87,12 +98,79 @@ def plot_trajectories(result: Result, path: str | Path, *, title: str | None = N
                 alpha=0.2,
                 color="grey",
             )
-    _equal_axes(ax, pos.reshape(-1, 3))
+
+
+# Line style of each model in the comparison figures.
+MODEL_STYLES = {"ideal": ":", "physical-lqr": "-", "physical-pid": "--"}
+
+
+def plot_compare_trajectories(
+    runs: Mapping[str, Result], path: str | Path, *, title: str = ""
+) -> Path:
+    """Fig. 1/3/4-style 3-D paths of several runs of one scenario on the same
+    axes: a colour per vehicle, a line style per run, start (star) and end
+    (square) markers, the ideal run's final formation shape and the obstacles."""
+    first = next(iter(runs.values()))
+    s = first.scenario
+    fig = plt.figure(figsize=(8, 6.5))
+    ax = fig.add_subplot(projection="3d")
+    colors = plt.cm.tab10(np.arange(s.agents) % 10)
+    pts = []
+    for label, r in runs.items():
+        traj = r.trajectory
+        pos = traj["positions"]
+        pts.append(pos.reshape(-1, 3))
+        style = MODEL_STYLES.get(label, "-.")
+        for i in range(s.agents):
+            ax.plot(*pos[:, i].T, style, color=colors[i], lw=1.1)
+        ax.plot([], [], style, color="k", label=label)  # one legend entry per run
+        ax.scatter(*pos[-1].T, marker="s", s=30, color=colors, depthshade=False)
+    pos0 = first.trajectory["positions"][0]
+    ax.scatter(*pos0.T, marker="*", s=90, color=colors, label="start", depthshade=False)
+    ax.scatter([], [], marker="s", s=30, color="grey", label="end")
+    traj = first.trajectory
+    if s.mission.kind == "tracking":
+        ax.plot(
+            *traj["leader_target"].T,
+            "-",
+            color="gold",
+            lw=2.5,
+            alpha=0.6,
+            label="leader reference (ideal)",
+        )
+    if s.swarm.formation != "none" and s.agents >= 3:
+        outline = _formation_outline(traj["positions"][-1, traj["active"][-1]], traj["slots"])
+        ax.add_collection3d(Poly3DCollection([outline], alpha=0.25, facecolor="lightcoral"))
+    _draw_obstacles(ax, s.obstacles)
+    _equal_axes(ax, np.concatenate(pts))
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
-    ax.set_title(title or f"{s.name} ({result.model}, {s.planner.method}, seed {s.seed})")
+    ax.set_title(title or s.name)
     ax.legend(loc="upper left", fontsize=7)
+    return _save(fig, path)
+
+
+def plot_deviation(
+    deviations: Mapping[str, Mapping], dt: float, path: str | Path, *, title: str = ""
+) -> Path:
+    """Distance of each physical run's vehicles from their ideal counterparts
+    against time: the mean over vehicles (solid) and the largest (thin)."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for n, (label, d) in enumerate(deviations.items()):
+        mean, top = np.asarray(d["per_iteration_mean"]), np.asarray(d["per_iteration_max"])
+        t = np.arange(mean.size) * dt
+        color = f"C{n}"
+        ax.plot(t, mean, color=color, lw=1.6, label=f"{label}: mean over vehicles")
+        ax.plot(t, top, color=color, lw=0.8, alpha=0.7, label=f"{label}: largest")
+    threshold = next(iter(deviations.values()))["far_threshold"]
+    ax.axhline(threshold, color="tab:red", ls="--", lw=1, label=f"{threshold:g} m")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("distance from the ideal run [m]")
+    ax.set_ylim(bottom=0)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     return _save(fig, path)
 
 
@@ -151,3 +229,26 @@ def _save(fig, path: str | Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_series(
+    series: Mapping[str, np.ndarray],
+    dt: float,
+    path: str | Path,
+    *,
+    ylabel: str,
+    title: str = "",
+) -> Path:
+    """One curve per label against time (samples `dt` apart)."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    for label, values in series.items():
+        values = np.asarray(values)
+        style = next((v for k, v in MODEL_STYLES.items() if label.endswith(k)), "-")
+        ax.plot(np.arange(values.size) * dt, values, style, lw=1.3, label=label)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(ylabel)
+    ax.set_ylim(bottom=0)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    return _save(fig, path)

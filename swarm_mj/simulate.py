@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from swarm_mj import metrics as m
+from swarm_mj.output import staged_folder
 from swarm_mj.paths import vehicle_path
 from swarm_mj.planning.planner import Planner, obstacle_set
 from swarm_mj.planning.trajectories import duration
@@ -49,24 +47,18 @@ class Result:
         complete, so an interrupted save leaves nothing half-written. An existing
         folder is replaced only with `force`.
         """
-        out = Path(out_dir)
-        if out.exists() and not force:
-            raise FileExistsError(f"{out}: already exists (use --force to replace it)")
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-        try:
-            (tmp / "metrics.json").write_text(json.dumps(self.metrics, indent=2) + "\n")
-            np.savez_compressed(tmp / "trajectory.npz", **self.trajectory)
-            if out.exists():
-                shutil.rmtree(out)
-            os.replace(tmp, out)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-        return out
+        with staged_folder(out_dir, force=force) as tmp:
+            self.write(tmp)
+        return Path(out_dir)
+
+    def write(self, folder: str | Path) -> None:
+        """Write `metrics.json` and `trajectory.npz` into an existing `folder`."""
+        folder = Path(folder)
+        (folder / "metrics.json").write_text(json.dumps(self.metrics, indent=2) + "\n")
+        np.savez_compressed(folder / "trajectory.npz", **self.trajectory)
 
 
-def _vehicle_radius(scenario: Scenario) -> float:
+def vehicle_radius(scenario: Scenario) -> float:
     from swarm_mj.vehicle import collision_radius
 
     path = vehicle_path(scenario.swarm.vehicle)
@@ -85,6 +77,13 @@ def _vehicle_radius(scenario: Scenario) -> float:
             f"less than the vehicle's diameter ({2.0 * radius:.3g} m)"
         )
     return radius
+
+
+def with_seed(scenario: Scenario, seed: int) -> Scenario:
+    """The scenario with its seed replaced (a non-negative integer)."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ScenarioError(f"seed: expected a non-negative integer, got {seed!r}")
+    return scenario.replace(seed=seed)
 
 
 def simulate(
@@ -109,13 +108,11 @@ def simulate(
     elif overrides:
         raise ValueError("overrides apply when loading: pass a name or path, or use load_scenario")
     if seed is not None:
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ScenarioError(f"seed: expected a non-negative integer, got {seed!r}")
-        scenario = scenario.replace(seed=seed)
+        scenario = with_seed(scenario, seed)
     if model not in MODELS:
         raise ScenarioError(f"model: {model!r} is not one of {', '.join(MODELS)}")
 
-    radius = _vehicle_radius(scenario)
+    radius = vehicle_radius(scenario)
     if model == "physical":
         from swarm_mj.physical import physical_scenario
 

@@ -1,0 +1,135 @@
+"""Videos: rendered from the record after the run, decodable, of the right length
+and size, changing over time, and never touching the run's numbers."""
+
+import json
+import subprocess
+import sys
+
+import imageio.v2 as imageio
+import numpy as np
+import pytest
+
+import swarm_mj
+from swarm_mj.render import (
+    VideoOptions,
+    _placed_shape,
+    frame_iterations,
+    frame_poses,
+    frame_times,
+    render_video,
+)
+from swarm_mj.scenario import ScenarioError
+
+SMALL = VideoOptions(width=160, height=96, fps=10)
+
+
+def _frames(path):
+    reader = imageio.get_reader(path)
+    try:
+        return np.array([f for f in reader])
+    finally:
+        reader.close()
+
+
+@pytest.mark.parametrize("model", ["ideal", "physical"])
+def test_video_decodes_with_the_expected_frames_and_changes(tmp_path, model):
+    r = swarm_mj.simulate("formation-square", model, overrides={"iterations": 25})
+    path = tmp_path / "v.mp4"
+    count = render_video(r.scenario, r.trajectory, path, SMALL, label=model)
+    frames = _frames(path)
+    # 2.5 s at 10 fps: frames at 0, 0.1, ..., 2.5 s
+    assert count == len(frames) == 26
+    assert frames.shape[1:] == (96, 160, 3)
+    steps = np.abs(np.diff(frames.astype(int), axis=0)).mean(axis=(1, 2, 3))
+    assert steps.min() > 0.0, "a frame repeats its predecessor exactly"
+    assert np.abs(frames[-1].astype(int) - frames[0]).mean() > 1.0
+
+
+def test_playback_speed_sets_the_frame_count(tmp_path):
+    r = swarm_mj.simulate("formation-square", overrides={"iterations": 20})
+    fast = VideoOptions(width=64, height=48, fps=10, speed=2.0)
+    assert len(frame_times(r.trajectory, fast)) == 11  # 2 s at 2x, 10 fps
+    count = render_video(r.scenario, r.trajectory, tmp_path / "v.mp4", fast)
+    assert count == len(_frames(tmp_path / "v.mp4")) == 11
+
+
+def test_frames_follow_the_record():
+    r = swarm_mj.simulate("formation-square", "physical", overrides={"iterations": 10})
+    t = r.trajectory
+    times = np.array([0.0, 0.02, 0.5, 1.0])
+    poses = frame_poses(t, times)
+    assert np.allclose(poses[0, :, :3], t["positions"][0])
+    # the physical record: the state recorded at that time, attitude included
+    i = int(np.flatnonzero(np.isclose(t["state_time_s"], 0.5))[0])
+    assert np.array_equal(poses[2], t["states"][i])
+    assert np.allclose(poses[3, :, :3], t["positions"][-1], atol=1e-12)
+    assert list(frame_iterations(t, times)) == [0, 0, 5, 9]
+    ideal = swarm_mj.simulate("formation-square", overrides={"iterations": 10}).trajectory
+    mid = frame_poses(ideal, np.array([0.05]))[0, :, :3]  # halfway between x(0) and x(1)
+    assert np.allclose(mid, ideal["positions"][:2].mean(axis=0))
+
+
+def test_orientation_free_shape_is_fitted_to_the_swarm():
+    rng = np.random.default_rng(0)
+    slots = rng.normal(size=(5, 3)) * [2, 2, 0]
+    angle = 0.7
+    rot = np.array(
+        [[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]]
+    )
+    xyz = slots @ rot.T + [3.0, -1.0, 2.0]
+    live = np.ones(5, dtype=bool)
+    fitted = _placed_shape(slots, xyz, live, xyz[0], 0, fixed=False)
+    assert np.allclose(fitted, xyz)
+    fixed = _placed_shape(slots, xyz, live, np.array([1.0, 2.0, 3.0]), 2, fixed=True)
+    assert np.allclose(fixed[2], [1.0, 2.0, 3.0]) and np.allclose(
+        fixed - fixed[2], slots - slots[2]
+    )
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"camera": "drone"}, {"width": 0}, {"width": 161}, {"fps": 2.5}, {"speed": 0}],
+)
+def test_bad_video_options_are_refused(kwargs):
+    with pytest.raises(ScenarioError):
+        VideoOptions(**kwargs)
+
+
+def _cli(*args, cwd):
+    return subprocess.run(
+        [sys.executable, "-m", "swarm_mj.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+    )
+
+
+def test_metrics_are_identical_with_and_without_rendering(tmp_path):
+    base = ["run", "corridor", "--model", "physical", "--set", "iterations=40"]
+    video = _cli(*base, "--out", "v", "--video", "--size", "96x64", "--fps", "5", cwd=tmp_path)
+    plain = _cli(*base, "--out", "p", "--no-video", cwd=tmp_path)
+    assert video.returncode == 0 and plain.returncode == 0, video.stderr + plain.stderr
+    assert sorted(p.name for p in (tmp_path / "v").iterdir()) == [
+        "metrics.json",
+        "trajectory.npz",
+        "video.mp4",
+    ]
+    assert len(_frames(tmp_path / "v" / "video.mp4")) == 21
+    a, b = (json.loads((tmp_path / n / "metrics.json").read_text()) for n in ("v", "p"))
+    for m in (a, b):
+        m.pop("wall_time_s"), m.pop("setup_time_s")
+    assert a == b
+    with (
+        np.load(tmp_path / "v" / "trajectory.npz") as ta,
+        np.load(tmp_path / "p" / "trajectory.npz") as tb,
+    ):
+        assert sorted(ta.files) == sorted(tb.files)
+        for key in ta.files:
+            assert np.array_equal(ta[key], tb[key]), key
+
+
+def test_video_needs_an_out_folder(tmp_path):
+    out = _cli("run", "formation-square", "--video", cwd=tmp_path)
+    assert out.returncode == 2 and "--video" in out.stderr and "--out" in out.stderr
+    assert list(tmp_path.iterdir()) == []
