@@ -1,12 +1,18 @@
-"""Run the paper's experiments and write every result, figure and report.
+"""Run every paper experiment in both models, and write every result, video,
+figure and report under one folder with an index.
 
-    python scripts/demo.py --out results [--seeds 100]
+    python scripts/demo.py --out results [--seeds 100] [--no-video] [--workers N]
 
-For each built-in scenario: the ideal (integrator) model with the default
-formation method, plus the paper's method on the formation scenarios; a 3-D
-trajectory figure and a formation-error figure per run; the convergence claim
-over many seeds; and `README.md`, an index linking everything. The output
-folder is built aside and swapped in when complete.
+1. The paper's experiments (aggregation, formation, tracking, corridor; see
+   swarm_mj/experiments.py) in the ideal and the physical model with both
+   controllers on the scenario seeds: per scenario a comparison report,
+   figures, metrics, trajectories, and a video of the LQR flight.
+2. The ideal (integrator) model with both formation methods on every built-in
+   scenario, as the paper runs it (no speed bound).
+3. The paper's convergence claim (Fig. 2) over many seeds.
+
+`README.md` indexes everything. The output folder is built aside and swapped
+in when complete; the experiments run in worker processes, one per core.
 """
 
 from __future__ import annotations
@@ -26,7 +32,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import convergence_study  # noqa: E402
 
 import swarm_mj  # noqa: E402
+from swarm_mj import experiments  # noqa: E402
 from swarm_mj.plots import plot_error_spread, plot_formation_error, plot_trajectories  # noqa: E402
+from swarm_mj.render import VideoOptions  # noqa: E402
+
+# Playback speed of the demo's videos (simulated seconds per second of video):
+# about 10 s of video per scenario keeps `make demo` near 10 minutes on 2 cores.
+DEMO_SPEED = {"aggregation": 1.5, "formation": 1.5, "tracking": 3.0, "corridor": 3.0}
 
 FORMATIONS = ("square", "triangle", "snake")
 
@@ -105,10 +117,87 @@ def run_claim(out: Path, seeds: int) -> list[str]:
     return lines
 
 
+def run_paper_experiments(out: Path, args) -> tuple[list[str], dict]:
+    """Every experiment in both models; returns the index lines and the deviation table."""
+    tasks = []
+    for name, e in experiments.EXPERIMENTS.items():
+        cameras = ("chase", "overview") if e.camera == "both" else (e.camera,)
+        w, h = args.size
+        options = [
+            VideoOptions(width=w, height=h, fps=args.fps, camera=c, speed=DEMO_SPEED[name])
+            for c in cameras
+        ]
+        tasks += [
+            (name, t)
+            for t in experiments.make_tasks(
+                e,
+                out / name,
+                iterations=args.iterations,
+                videos=("physical-lqr",) if args.video else (),
+                video_options=options if args.video else (),
+            )
+        ]
+    experiments.check_tasks([t for _, t in tasks])
+    for name in experiments.EXPERIMENTS:
+        (out / name).mkdir()
+    # Longest first (the corridor, with two videos), so the workers finish together.
+    order = sorted(range(len(tasks)), key=lambda i: -_cost(tasks[i][1]))
+    done = experiments.run_tasks([tasks[i][1] for i in order], args.workers)
+    results = {i: r for i, r in zip(order, done, strict=True)}
+    lines, deviations = [], {}
+    for name, e in experiments.EXPERIMENTS.items():
+        mine = [results[i] for i, (n, _) in enumerate(tasks) if n == name]
+        experiments.finish(e, out / name, mine, "python scripts/demo.py (make demo)")
+        lines += [f"- [{e.title}]({name}/README.md)"]
+        for data in mine:
+            deviations[data["scenario"]] = (name, data)
+    return lines, deviations
+
+
+def _cost(task) -> float:
+    """Rough relative cost of a task: iterations times videos."""
+    raw = swarm_mj.load_scenario(task.scenario, list(task.overrides))
+    return raw.iterations * (1 + len(task.video_options))
+
+
+def deviation_table(deviations: dict) -> list[str]:
+    lines = [
+        "| scenario | controller | mean [m] | max [m] | share > 0.15 m | "
+        "mean, centroids aligned [m] | leader RMSE [m] | final formation error | "
+        "collisions | goal | video |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for scenario, (folder, data) in deviations.items():
+        for label, d in data["deviation_from_ideal"].items():
+            run = data["runs"][label]
+            err = run["formation_error_final"]
+            videos = data.get("videos", {}).get(label, [])
+            video = ", ".join(f"[{Path(v).name}]({folder}/{scenario}/{v})" for v in videos)
+            lines.append(
+                f"| [{scenario}]({folder}/{scenario}/report.md) | {label.split('-')[-1]} | "
+                f"{d['mean_distance']:.3f} | {d['max_distance']:.3f} | {d['far_share']:.1%} | "
+                f"{d['mean_distance_centred']:.3f} | {run['leader_tracking_rmse']:.3f} | "
+                f"{'-' if err is None else f'{err:.4f}'} | {run['collisions']} | "
+                f"{'yes' if run['goal_reached'] else 'no'} | {video or '-'} |"
+            )
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
+    from swarm_mj.cli import _seed, _size
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("results"))
     parser.add_argument("--seeds", type=int, default=100, help="seeds for the claim (default 100)")
+    parser.add_argument(
+        "--video", action=argparse.BooleanOptionalAction, default=True, help="default: on"
+    )
+    parser.add_argument("--size", type=_size, default=(1280, 720), help="default: 1280x720")
+    parser.add_argument("--fps", type=_seed, default=30, help="default: 30")
+    parser.add_argument(
+        "--iterations", type=_seed, help="replace every experiment's iterations (for a quick look)"
+    )
+    parser.add_argument("--workers", type=_seed, default=0, help="default: one per core")
     args = parser.parse_args(argv)
     if args.seeds < 1:
         parser.error("--seeds must be >= 1")
@@ -117,37 +206,60 @@ def main(argv: list[str] | None = None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     build = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
-        print("experiments (ideal model):")
-        rows = run_experiments(build)
-        print(f"convergence claim over {args.seeds} seeds:")
-        claim = run_claim(build, args.seeds)
+        print("paper experiments, ideal and physical (LQR, PID):", flush=True)
+        experiment_links, deviations = run_paper_experiments(build, args)
+        t_experiments = time.perf_counter() - start
+        print("ideal model, both formation methods:", flush=True)
+        (build / "ideal").mkdir()
+        rows = run_experiments(build / "ideal")
+        print(f"convergence claim over {args.seeds} seeds:", flush=True)
+        (build / "claim").mkdir()
+        claim = run_claim(build / "claim", args.seeds)
         took = time.perf_counter() - start
+        shown = " ".join(sys.argv[1:] if argv is None else argv)
         index = [
             "# swarm-mj results",
             "",
-            "Written by `make demo` "
-            f"(`python scripts/demo.py --out {args.out} --seeds {args.seeds}`)"
-            f" in {took:.0f} s, swarm-mj {swarm_mj.__version__}.",
+            f"Written by `python scripts/demo.py {shown}` (`make demo`) in {took:.0f} s "
+            f"({t_experiments:.0f} s for the experiments in both models), "
+            f"swarm-mj {swarm_mj.__version__}.",
             "",
-            "## The paper's experiments on the ideal (integrator) model",
+            "## The paper's experiments, ideal against physical",
+            "",
+            *experiment_links,
+            "",
+            "Deviation of each physical run from the ideal run of the same scenario and "
+            "seed (distance between corresponding vehicles at each planner iteration; "
+            "the ideal run flies the same speed bound). Each leader switch shifts the "
+            "mission's path by the displacement between the two leaders' last waypoints "
+            "(the paper's relative hand-over), so the lagging physical swarm ends on a "
+            "differently shifted path: the column with centroids aligned is the shape's "
+            "own deviation.",
+            "",
+            *deviation_table(deviations),
+            "",
+            "## The ideal (integrator) model as in the paper, both formation methods",
             "",
             "| run | method | final error | converged at | min distance [m] "
             "| min clearance [m] | goal | leader switches | figure | figure |",
             "|---|---|---|---|---|---|---|---|---|---|",
-            *rows,
+            *[r.replace("](", "](ideal/") for r in rows],
             "",
             "Each folder holds `metrics.json`, `trajectory.npz` and its figures. "
             "`*-methods.png` compares the two formation methods on the same seed.",
             "",
             "## The convergence claim (paper Fig. 2)",
             "",
-            *claim,
+            *[c.replace("](", "](claim/") for c in claim],
             "",
         ]
         (build / "README.md").write_text("\n".join(index))
-        (build / "summary.json").write_text(json.dumps({"seconds": took}, indent=2))
+        (build / "summary.json").write_text(
+            json.dumps({"seconds": took, "experiments_seconds": t_experiments}, indent=2)
+        )
         if out.exists():
             shutil.rmtree(out)
+        build.chmod(0o755)
         build.rename(out)
     except BaseException:
         shutil.rmtree(build, ignore_errors=True)

@@ -1,0 +1,403 @@
+"""The paper's experiments end to end, as the scripts in scripts/ run them.
+
+Each experiment runs its scenarios in the ideal model and the physical model
+(both controllers by default) on the same seed, through `swarm_mj.compare`,
+and writes under its output folder:
+
+    OUT/README.md                  the experiment's index: numbers, links
+    OUT/<figure>.png               the experiment's own figure (e.g. Fig. 2)
+    OUT/<scenario>/report.md       the comparison (see swarm_mj/compare.py)
+    OUT/<scenario>/<run>/          metrics.json, trajectory.npz, trajectories.png,
+                                   video.mp4 (the runs given a video)
+
+Scenarios run in parallel worker processes (`--workers`, default: one per
+core); every run is seeded, so the numbers do not depend on the order.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from controllers import CONTROLLERS
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    title: str
+    scenarios: tuple[str, ...]
+    iterations: int | None = None  # None: the scenario file's
+    camera: str = "chase"
+    speed: float = 1.0  # simulated seconds per second of video
+    note: str = ""
+
+
+EXPERIMENTS = {
+    e.name: e
+    for e in (
+        Experiment(
+            "aggregation",
+            "Aggregation under a time-varying topology (paper eq 3-4)",
+            ("aggregation",),
+        ),
+        Experiment(
+            "formation",
+            "Aggregation and formation: square, triangle, snake (paper Fig. 1 and 2)",
+            ("formation-square", "formation-triangle", "formation-snake"),
+            iterations=150,
+            note="Flown 150 iterations (the files say 80): the physical swarm, at most "
+            "1.5 m/s, forms about 30 iterations after the ideal one.",
+        ),
+        Experiment(
+            "tracking",
+            "Swarm tracking along linear, sawtooth and sinusoidal paths (paper Fig. 3)",
+            ("tracking-linear", "tracking-sawtooth", "tracking-sinusoidal"),
+            speed=2.0,
+        ),
+        Experiment(
+            "corridor",
+            "Social foraging through a narrow corridor (paper Fig. 4)",
+            ("corridor",),
+            camera="both",
+            speed=2.0,
+        ),
+    )
+}
+PAPER_SCENARIOS = tuple(s for e in EXPERIMENTS.values() for s in e.scenarios)
+
+
+def build_parser(experiment: Experiment, prog: str | None = None) -> argparse.ArgumentParser:
+    from swarm_mj.cli import _Parser, _seed, add_video_arguments
+
+    short = {s: s.split("-", 1)[-1] for s in experiment.scenarios}
+    parser = _Parser(
+        prog=prog or f"scripts/{experiment.name}.py",
+        description=f"{experiment.title}: the ideal and the physical model on the same "
+        "seed, with videos, figures and a report per scenario. " + experiment.note,
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("results") / experiment.name,
+        help=f"output folder (default: results/{experiment.name})",
+    )
+    parser.add_argument("--force", action="store_true", help="replace an existing --out folder")
+    if len(experiment.scenarios) > 1:
+        parser.add_argument(
+            "--only",
+            default=",".join(short.values()),
+            help=f"comma-separated subset of {', '.join(short.values())} (default: all)",
+        )
+    parser.add_argument("--seed", type=_seed, help="replace the scenarios' seeds")
+    parser.add_argument(
+        "--controller",
+        choices=(*CONTROLLERS, "both"),
+        default="both",
+        help="physical model's controller(s); default: both",
+    )
+    default_iterations = experiment.iterations or "the scenario file's"
+    parser.add_argument(
+        "--iterations",
+        type=_seed,
+        help=f"planner iterations (default: {default_iterations})",
+    )
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument(
+        "--video-of",
+        default="physical",
+        help="runs given a video: comma-separated of ideal, physical-lqr, physical-pid, "
+        "or 'physical' (the first physical run, the default) or 'all'",
+    )
+    parser.add_argument(
+        "--workers",
+        type=_seed,
+        default=0,
+        help="worker processes (default: one per core, at most one per scenario)",
+    )
+    add_video_arguments(
+        parser,
+        "render videos (default: on)",
+        video=True,
+        camera=experiment.camera,
+        speed=experiment.speed,
+    )
+    return parser
+
+
+@dataclass(frozen=True)
+class Task:
+    """One scenario of an experiment, as a worker process runs it."""
+
+    scenario: str
+    folder: Path
+    controllers: tuple[str, ...]
+    seed: int | None
+    overrides: tuple[str, ...]
+    video_labels: tuple[str, ...]
+    video_options: tuple
+
+
+def run_task(task: Task) -> dict:
+    """Compare the scenario's models and write its folder; returns comparison.json's data."""
+    from swarm_mj.compare import compare
+
+    start = time.perf_counter()
+    comparison = compare(task.scenario, task.controllers, seed=task.seed, overrides=task.overrides)
+    videos = {label: list(task.video_options) for label in task.video_labels}
+    comparison.write(task.folder, videos=videos)
+    data = json.loads((task.folder / "comparison.json").read_text())
+    data["task_seconds"] = time.perf_counter() - start
+    return data
+
+
+def video_labels(spec: str, controllers: tuple[str, ...]) -> tuple[str, ...]:
+    """Labels of the runs to render, from --video-of."""
+    from swarm_mj.compare import run_label
+    from swarm_mj.scenario import ScenarioError
+
+    labels = ("ideal", *(run_label("physical", c) for c in controllers))
+    if spec == "all":
+        return labels
+    if spec == "physical":
+        return labels[1:2]
+    wanted = tuple(v.strip() for v in spec.split(",") if v.strip())
+    for v in wanted:
+        if v not in labels:
+            raise ScenarioError(f"--video-of: {v!r} is not one of {', '.join(labels)}")
+    return wanted
+
+
+def tasks_from_args(experiment: Experiment, args, root: Path) -> list[Task]:
+    """The experiment's tasks from the script's flags, writing into `root`."""
+    from swarm_mj.cli import video_options
+    from swarm_mj.scenario import ScenarioError
+
+    names = list(experiment.scenarios)
+    if getattr(args, "only", None) is not None:
+        short = {s.split("-", 1)[-1]: s for s in experiment.scenarios}
+        chosen = [v.strip() for v in args.only.split(",") if v.strip()]
+        for v in chosen:
+            if v not in short:
+                raise ScenarioError(f"--only: {v!r} is not one of {', '.join(short)}")
+        names = [short[v] for v in chosen]
+    controllers = CONTROLLERS if args.controller == "both" else (args.controller,)
+    return make_tasks(
+        experiment,
+        root,
+        names=names,
+        controllers=controllers,
+        seed=args.seed,
+        iterations=args.iterations,
+        overrides=args.set,
+        videos=video_labels(args.video_of, controllers) if args.video else (),
+        video_options=video_options(args) if args.video else (),
+    )
+
+
+def make_tasks(
+    experiment: Experiment,
+    root: Path,
+    *,
+    names=None,
+    controllers: tuple[str, ...] = CONTROLLERS,
+    seed: int | None = None,
+    iterations: int | None = None,
+    overrides=(),
+    videos=(),
+    video_options=(),
+) -> list[Task]:
+    """One task per scenario of the experiment (`names`: a subset), writing into
+    root/<scenario>; `iterations` replaces the experiment's own; `videos`: the
+    labels of the runs to render with each of `video_options`."""
+    iterations = iterations or experiment.iterations
+    overrides = tuple(overrides) + ((f"iterations={iterations}",) if iterations else ())
+    return [
+        Task(
+            name,
+            root / name,
+            tuple(controllers),
+            seed,
+            overrides,
+            tuple(videos),
+            tuple(video_options),
+        )
+        for name in (names or experiment.scenarios)
+    ]
+
+
+def check_tasks(tasks: list[Task]) -> None:
+    """Load and validate every task's scenario (ScenarioError names what is wrong)."""
+    from swarm_mj.scenario import load_scenario
+    from swarm_mj.simulate import vehicle_radius, with_seed
+
+    for task in tasks:
+        scenario = load_scenario(task.scenario, list(task.overrides))
+        if task.seed is not None:
+            with_seed(scenario, task.seed)
+        vehicle_radius(scenario)  # the vehicle MJCF exists and compiles
+
+
+def run_tasks(tasks: list[Task], workers: int = 0, *, label: str = "") -> list[dict]:
+    """Run tasks, in worker processes when more than one; results in task order.
+
+    Workers are spawned, not forked: a forked child would share the parent's
+    OpenGL state. Progress goes to stderr, one line per finished task."""
+    import multiprocessing
+    import sys
+
+    workers = workers or os.cpu_count() or 1
+    workers = max(1, min(workers, len(tasks)))
+    results: dict[int, dict] = {}
+    start = time.perf_counter()
+
+    def report(i: int) -> None:
+        seconds = time.perf_counter() - start
+        print(
+            f"  [{len(results)}/{len(tasks)}] {label}{tasks[i].scenario} done ({seconds:.0f} s)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    if workers == 1:
+        for i, task in enumerate(tasks):
+            results[i] = run_task(task)
+            report(i)
+    else:
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(workers, mp_context=context) as pool:
+            futures = {pool.submit(run_task, t): i for i, t in enumerate(tasks)}
+            try:
+                for future in as_completed(futures):
+                    results[futures[future]] = future.result()
+                    report(futures[future])
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
+    return [results[i] for i in range(len(tasks))]
+
+
+def finish(experiment: Experiment, root: Path, results: list[dict], command: str) -> None:
+    """The experiment's own figure and its README.md, from the scenarios' outputs."""
+    figures = experiment_figures(experiment, root, results)
+    (root / "README.md").write_text(index_markdown(experiment, results, figures, command))
+
+
+def experiment_figures(experiment: Experiment, root: Path, results: list[dict]) -> list[str]:
+    from swarm_mj import plots
+
+    names = []
+    curves, tracking = {}, {}
+    for data in results:
+        for label in data["runs"]:
+            metrics = json.loads((root / data["scenario"] / label / "metrics.json").read_text())
+            key = f"{data['scenario'].split('-', 1)[-1]}, {label}"
+            if metrics["formation_error"] is not None:
+                curves[key] = metrics["formation_error"]
+            if metrics["mission"] == "tracking":
+                tracking[key] = _leader_error(root / data["scenario"] / label)
+    if experiment.name == "formation" and curves:
+        plots.plot_formation_error(
+            curves, root / "formation_error.png", title="Formation error (paper Fig. 2)"
+        )
+        names.append("formation_error.png")
+    if tracking:
+        dt = results[0]["resolved_scenario"]["planner"]["dt"]
+        plots.plot_series(
+            tracking,
+            dt,
+            root / "leader_tracking_error.png",
+            ylabel="leader's distance to its reference [m]",
+            title="Leader tracking error (paper Fig. 3)",
+        )
+        names.append("leader_tracking_error.png")
+    return names
+
+
+def _leader_error(run_folder: Path) -> np.ndarray:
+    with np.load(run_folder / "trajectory.npz") as t:
+        pos, leader, target = t["positions"], t["leader"], t["leader_target"]
+    return np.linalg.norm(pos[1:][np.arange(leader.size), leader] - target, axis=1)
+
+
+def _f(value, spec: str) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    return format(value, spec)
+
+
+def index_markdown(
+    experiment: Experiment, results: list[dict], figures: list[str], command: str
+) -> str:
+    lines = [
+        f"# {experiment.title}",
+        "",
+        f"Written by `{command}`. {experiment.note}".rstrip(),
+        "",
+        "| scenario | run | status | final formation error | converged at | "
+        "min distance [m] | min clearance [m] | collisions | leader RMSE [m] | goal | "
+        "deviation from ideal: mean / max [m] | video |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for data in results:
+        name = data["scenario"]
+        for label, run in data["runs"].items():
+            dev = data["deviation_from_ideal"].get(label)
+            dev_text = (
+                "-" if dev is None else (f"{dev['mean_distance']:.3f} / {dev['max_distance']:.3f}")
+            )
+            videos = data.get("videos", {}).get(label, [])
+            video = ", ".join(f"[{Path(v).name}]({name}/{v})" for v in videos) or "-"
+            lines.append(
+                f"| [{name}]({name}/report.md) | {label} | {run['status']} | "
+                f"{_f(run['formation_error_final'], '.4f')} | "
+                f"{_f(run['convergence_iteration'], 'd')} | "
+                f"{run['min_interagent_distance']:.3f} | "
+                f"{_f(run['min_obstacle_clearance'], '.3f')} | {run['collisions']} | "
+                f"{run['leader_tracking_rmse']:.4f} | {_f(run['goal_reached'], '')} | "
+                f"{dev_text} | {video} |"
+            )
+    lines += ["", "## Figures", ""]
+    for fig in figures:
+        lines += [f"![{fig}]({fig})", ""]
+    for data in results:
+        name = data["scenario"]
+        lines += [f"### {name}", ""]
+        lines += [f"![{key}]({name}/{fig})" for key, fig in data["figures"].items()]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main(name: str, argv: list[str] | None = None) -> int:
+    """The command line of scripts/<name>.py."""
+    import sys
+
+    from swarm_mj.cli import _check_out, guarded
+    from swarm_mj.output import staged_folder
+
+    experiment = EXPERIMENTS[name]
+    args = build_parser(experiment).parse_args(argv)
+
+    def command(args) -> int:
+        _check_out(args.out, args.force)
+        start = time.perf_counter()
+        check_tasks(tasks_from_args(experiment, args, args.out))  # before anything is written
+        with staged_folder(args.out, force=args.force) as root:
+            tasks = tasks_from_args(experiment, args, root)
+            results = run_tasks(tasks, args.workers)
+            shown = " ".join(sys.argv[1:] if argv is None else argv)
+            finish(experiment, root, results, f"python scripts/{name}.py {shown}".strip())
+        print(f"wrote {args.out}/README.md in {time.perf_counter() - start:.0f} s")
+        return 0
+
+    return guarded(command, args)

@@ -1,0 +1,150 @@
+"""The experiment scripts and the demo, run headless as a user would, at low
+resolution and a few iterations."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import imageio.v2 as imageio
+import pytest
+
+from swarm_mj.experiments import EXPERIMENTS, PAPER_SCENARIOS
+
+ROOT = Path(__file__).resolve().parent.parent
+QUICK = ["--iterations", "12", "--size", "64x48", "--fps", "5", "--workers", "1"]
+
+
+def _script(name, *args, cwd):
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}  # headless
+    return subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / f"{name}.py"), *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=env,
+        timeout=600,
+    )
+
+
+def test_the_experiments_cover_the_papers_seven_scenarios_and_aggregation():
+    assert set(PAPER_SCENARIOS) == {
+        "aggregation",
+        "formation-square",
+        "formation-triangle",
+        "formation-snake",
+        "tracking-linear",
+        "tracking-sawtooth",
+        "tracking-sinusoidal",
+        "corridor",
+    }
+
+
+@pytest.mark.parametrize("name", list(EXPERIMENTS))
+def test_script_runs_headless_and_writes_everything(tmp_path, name):
+    help_ = _script(name, "--help", cwd=tmp_path)
+    assert help_.returncode == 0 and "--no-video" in help_.stdout
+    out = _script(name, "--out", "o", "--controller", "lqr", *QUICK, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    root = tmp_path / "o"
+    index = (root / "README.md").read_text()
+    experiment = EXPERIMENTS[name]
+    for scenario in experiment.scenarios:
+        folder = root / scenario
+        data = json.loads((folder / "comparison.json").read_text())
+        assert list(data["runs"]) == ["ideal", "physical-lqr"]
+        assert f"({scenario}/report.md)" in index
+        for run in ("ideal", "physical-lqr"):
+            assert (folder / run / "metrics.json").is_file()
+            assert (folder / run / "trajectory.npz").is_file()
+            assert (folder / run / "trajectories.png").stat().st_size > 0
+        for figure in data["figures"].values():
+            assert (folder / figure).stat().st_size > 0
+        cameras = (
+            ["video.mp4", "video-overview.mp4"] if experiment.camera == "both" else ["video.mp4"]
+        )
+        assert data["videos"] == {"physical-lqr": [f"physical-lqr/{c}" for c in cameras]}
+        for c in cameras:
+            reader = imageio.get_reader(folder / "physical-lqr" / c)
+            frames = [f for f in reader]
+            reader.close()
+            # 12 iterations of 0.1 s at 5 fps, at the experiment's playback speed
+            assert len(frames) == int(1.2 * 5 / experiment.speed + 1e-9) + 1
+            assert frames[0].shape == (48, 64, 3)
+            assert f"({scenario}/physical-lqr/{c})" in index
+    assert not list(tmp_path.glob(".o.*")), "a staging folder was left behind"
+
+
+def test_workers_do_not_change_the_numbers(tmp_path):
+    args = ["--only", "square,snake", "--controller", "pid", "--no-video", "--iterations", "15"]
+    one = _script("formation", "--out", "one", *args, "--workers", "1", cwd=tmp_path)
+    two = _script("formation", "--out", "two", *args, "--workers", "2", cwd=tmp_path)
+    assert one.returncode == 0 and two.returncode == 0, one.stderr + two.stderr
+    for scenario in ("formation-square", "formation-snake"):
+        a, b = (
+            json.loads((tmp_path / d / scenario / "comparison.json").read_text())
+            for d in ("one", "two")
+        )
+        for d in (a, b):
+            for run in d["runs"].values():
+                run.pop("wall_time_s")
+        assert a["runs"] == b["runs"] and a["deviation_from_ideal"] == b["deviation_from_ideal"]
+    assert not (tmp_path / "one" / "formation-triangle").exists()
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--only", "hexagon"],
+        ["--controller", "mpc"],
+        ["--video-of", "physical-mpc"],
+        ["--size", "64x"],
+        ["--fps", "0"],
+        ["--seed", "-3"],
+        ["--set", "swarm.agents=1"],
+    ],
+)
+def test_script_user_errors_exit_2_and_write_nothing(tmp_path, args):
+    out = _script("formation", "--out", "o", *args, *QUICK, cwd=tmp_path)
+    assert out.returncode == 2, out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1, out.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def s_folder(scenario):
+    return next(name for name, e in EXPERIMENTS.items() if scenario in e.scenarios)
+
+
+def test_demo_writes_an_index_that_links_every_file(tmp_path):
+    out = _script(
+        "demo",
+        "--out",
+        "r",
+        "--seeds",
+        "2",
+        "--iterations",
+        "8",
+        "--size",
+        "64x48",
+        "--fps",
+        "5",
+        cwd=tmp_path,
+    )
+    assert out.returncode == 0, out.stderr
+    root = tmp_path / "r"
+    index = (root / "README.md").read_text()
+    for scenario in PAPER_SCENARIOS:
+        assert index.count(f"[{scenario}]({s_folder(scenario)}/{scenario}/report.md)") == 2
+    links = [part.split(")", 1)[0] for part in index.split("](")[1:]]
+    assert links, "no links"
+    for link in links:
+        assert (root / link).exists(), link
+    videos = sorted(p.relative_to(root).as_posix() for p in root.rglob("*.mp4"))
+    assert len(videos) == 9  # the LQR flight of each scenario, the corridor from two cameras
+    for v in videos:
+        assert v in index, v
+    for experiment in EXPERIMENTS:
+        sub = (root / experiment / "README.md").read_text()
+        for link in [part.split(")", 1)[0] for part in sub.split("](")[1:]]:
+            assert (root / experiment / link).exists(), link
