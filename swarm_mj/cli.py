@@ -22,6 +22,7 @@ import json
 import os
 import sys
 import tempfile
+import time
 import traceback
 from pathlib import Path
 
@@ -265,8 +266,17 @@ def _render(result, path: Path, options: VideoOptions, label: str) -> None:
     from swarm_mj.render import frame_times, render_video
 
     bar = Progress(len(frame_times(result.trajectory, options)), f"render {path.name}")
-    render_video(result.scenario, result.trajectory, path, options, label=label, progress=bar)
+    start = time.perf_counter()
+    frames = render_video(
+        result.scenario, result.trajectory, path, options, label=label, progress=bar
+    )
     bar.close()
+    seconds = time.perf_counter() - start
+    print(
+        f"rendered {path.name}: {frames} frames, {options.width}x{options.height}, "
+        f"in {seconds:.1f} s ({1000 * seconds / frames:.0f} ms per frame)",
+        file=sys.stderr,
+    )
 
 
 def _compare(args) -> int:

@@ -145,14 +145,21 @@ class Task:
     video_options: tuple
 
 
-def run_task(task: Task) -> dict:
-    """Compare the scenario's models and write its folder; returns comparison.json's data."""
+def run_task(task: Task, progress: bool = False) -> dict:
+    """Compare the scenario's models and write its folder; returns comparison.json's data.
+    `progress`: progress bars of each run and render (on a terminal)."""
     from swarm_mj.compare import compare
 
     start = time.perf_counter()
-    comparison = compare(task.scenario, task.controllers, seed=task.seed, overrides=task.overrides)
+    comparison = compare(
+        task.scenario,
+        task.controllers,
+        seed=task.seed,
+        overrides=task.overrides,
+        progress=progress,
+    )
     videos = {label: list(task.video_options) for label in task.video_labels}
-    comparison.write(task.folder, videos=videos)
+    comparison.write(task.folder, videos=videos, progress=progress)
     data = json.loads((task.folder / "comparison.json").read_text())
     data["task_seconds"] = time.perf_counter() - start
     return data
@@ -268,7 +275,7 @@ def run_tasks(tasks: list[Task], workers: int = 0, *, label: str = "") -> list[d
 
     if workers == 1:
         for i, task in enumerate(tasks):
-            results[i] = run_task(task)
+            results[i] = run_task(task, progress=True)
             report(i)
     else:
         context = multiprocessing.get_context("spawn")

@@ -151,6 +151,20 @@ def plot_compare_trajectories(
     return _save(fig, path)
 
 
+def _curve_styles(labels: list[str]) -> dict[str, tuple]:
+    """(colour, line style) per label: labels "GROUP, RUN" get a colour per group
+    and the run's line style (MODEL_STYLES); other labels a colour each."""
+    groups = list(dict.fromkeys(label.rsplit(", ", 1)[0] for label in labels))
+    out = {}
+    for n, label in enumerate(labels):
+        group, _, run = label.rpartition(", ")
+        if group:
+            out[label] = (f"C{groups.index(group) % 10}", MODEL_STYLES.get(run, "-"))
+        else:
+            out[label] = (f"C{n % 10}", MODEL_STYLES.get(label, "-"))
+    return out
+
+
 def plot_deviation(
     deviations: Mapping[str, Mapping], dt: float, path: str | Path, *, title: str = ""
 ) -> Path:
@@ -188,8 +202,10 @@ def plot_formation_error(
     """Mean formation error against iteration (Fig. 2), with the paper's 20% at
     iteration 20 and zero at iteration 50 marked. `curves`: label -> errors (K+1,)."""
     fig, ax = plt.subplots(figsize=(7, 4))
+    styles = _curve_styles(list(curves))
     for label, err in curves.items():
-        ax.plot(np.arange(len(err)), 100 * np.asarray(err), lw=1.6, label=label)
+        color, style = styles[label]
+        ax.plot(np.arange(len(err)), 100 * np.asarray(err), style, color=color, lw=1.5, label=label)
     ax.axvline(20, color="grey", ls=":", lw=1)
     ax.axvline(50, color="grey", ls=":", lw=1)
     ax.axhline(20, color="tab:red", ls="--", lw=1, label="20% (paper, iteration 20)")
@@ -241,10 +257,11 @@ def plot_series(
 ) -> Path:
     """One curve per label against time (samples `dt` apart)."""
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    styles = _curve_styles(list(series))
     for label, values in series.items():
         values = np.asarray(values)
-        style = next((v for k, v in MODEL_STYLES.items() if label.endswith(k)), "-")
-        ax.plot(np.arange(values.size) * dt, values, style, lw=1.3, label=label)
+        color, style = styles[label]
+        ax.plot(np.arange(values.size) * dt, values, style, color=color, lw=1.3, label=label)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(ylabel)
     ax.set_ylim(bottom=0)
