@@ -19,9 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -33,6 +31,7 @@ import convergence_study  # noqa: E402
 
 import swarm_mj  # noqa: E402
 from swarm_mj import experiments  # noqa: E402
+from swarm_mj.output import staged_folder  # noqa: E402
 from swarm_mj.plots import plot_error_spread, plot_formation_error, plot_trajectories  # noqa: E402
 from swarm_mj.render import VideoOptions  # noqa: E402
 
@@ -150,7 +149,7 @@ def run_paper_experiments(out: Path, args) -> tuple[list[str], dict]:
         experiments.finish(e, out / name, mine, "python scripts/demo.py (make demo)")
         lines += [f"- [{e.title}]({name}/README.md)"]
         for data in mine:
-            deviations[data["scenario"]] = (name, data)
+            deviations[data["folder"]] = (name, data)
     return lines, deviations
 
 
@@ -184,88 +183,92 @@ def deviation_table(deviations: dict) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from swarm_mj.cli import _seed, _size
+    from swarm_mj.cli import _Parser, _positive, _seed, _size, check_out, guarded
 
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("results"))
-    parser.add_argument("--seeds", type=int, default=100, help="seeds for the claim (default 100)")
+    parser = _Parser(prog="scripts/demo.py", description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("results"), help="default: results")
+    parser.add_argument(
+        "--seeds", type=_positive(int, 1, 10**5), default=100, help="seeds for the claim (100)"
+    )
     parser.add_argument(
         "--video", action=argparse.BooleanOptionalAction, default=True, help="default: on"
     )
     parser.add_argument("--size", type=_size, default=(1280, 720), help="default: 1280x720")
-    parser.add_argument("--fps", type=_seed, default=30, help="default: 30")
+    parser.add_argument("--fps", type=_positive(int, 1, 240), default=30, help="default: 30")
     parser.add_argument(
-        "--iterations", type=_seed, help="replace every experiment's iterations (for a quick look)"
+        "--iterations",
+        type=_positive(int, 1, 10**6),
+        help="replace every experiment's iterations (for a quick look)",
     )
     parser.add_argument("--workers", type=_seed, default=0, help="default: one per core")
     args = parser.parse_args(argv)
-    if args.seeds < 1:
-        parser.error("--seeds must be >= 1")
-    start = time.perf_counter()
-    out = args.out.resolve()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    build = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
-        print("paper experiments, ideal and physical (LQR, PID):", flush=True)
-        experiment_links, deviations = run_paper_experiments(build, args)
-        t_experiments = time.perf_counter() - start
-        print("ideal model, both formation methods:", flush=True)
-        (build / "ideal").mkdir()
-        rows = run_experiments(build / "ideal")
-        print(f"convergence claim over {args.seeds} seeds:", flush=True)
-        (build / "claim").mkdir()
-        claim = run_claim(build / "claim", args.seeds)
-        took = time.perf_counter() - start
-        shown = " ".join(sys.argv[1:] if argv is None else argv)
-        index = [
-            "# swarm-mj results",
-            "",
-            f"Written by `python scripts/demo.py {shown}` (`make demo`) in {took:.0f} s "
-            f"({t_experiments:.0f} s for the experiments in both models), "
-            f"swarm-mj {swarm_mj.__version__}.",
-            "",
-            "## The paper's experiments, ideal against physical",
-            "",
-            *experiment_links,
-            "",
-            "Deviation of each physical run from the ideal run of the same scenario and "
-            "seed (distance between corresponding vehicles at each planner iteration; "
-            "the ideal run flies the same speed bound). Each leader switch shifts the "
-            "mission's path by the displacement between the two leaders' last waypoints "
-            "(the paper's relative hand-over), so the lagging physical swarm ends on a "
-            "differently shifted path: the column with centroids aligned is the shape's "
-            "own deviation.",
-            "",
-            *deviation_table(deviations),
-            "",
-            "## The ideal (integrator) model as in the paper, both formation methods",
-            "",
-            "| run | method | final error | converged at | min distance [m] "
-            "| min clearance [m] | goal | leader switches | figure | figure |",
-            "|---|---|---|---|---|---|---|---|---|---|",
-            *[r.replace("](", "](ideal/") for r in rows],
-            "",
-            "Each folder holds `metrics.json`, `trajectory.npz` and its figures. "
-            "`*-methods.png` compares the two formation methods on the same seed.",
-            "",
-            "## The convergence claim (paper Fig. 2)",
-            "",
-            *[c.replace("](", "](claim/") for c in claim],
-            "",
-        ]
-        (build / "README.md").write_text("\n".join(index))
-        (build / "summary.json").write_text(
-            json.dumps({"seconds": took, "experiments_seconds": t_experiments}, indent=2)
-        )
-        if out.exists():
-            shutil.rmtree(out)
-        build.chmod(0o755)
-        build.rename(out)
-    except BaseException:
-        shutil.rmtree(build, ignore_errors=True)
-        raise
-    print(f"wrote {out}/README.md in {took:.0f} s")
-    return 0
+
+    def command(args) -> int:
+        # `make demo` replaces the last results: the folder is only swapped when complete.
+        check_out(args.out, force=True)
+        start = time.perf_counter()
+        with staged_folder(args.out, force=True) as build:
+            took = build_results(build, args, argv, start)
+        print(f"wrote {args.out}/README.md in {took:.0f} s")
+        return 0
+
+    return guarded(command, args)
+
+
+def build_results(build: Path, args, argv, start: float) -> float:
+    """Everything into `build`; returns the seconds it took."""
+    print("paper experiments, ideal and physical (LQR, PID):", flush=True)
+    experiment_links, deviations = run_paper_experiments(build, args)
+    t_experiments = time.perf_counter() - start
+    print("ideal model, both formation methods:", flush=True)
+    (build / "ideal").mkdir()
+    rows = run_experiments(build / "ideal")
+    print(f"convergence claim over {args.seeds} seeds:", flush=True)
+    (build / "claim").mkdir()
+    claim = run_claim(build / "claim", args.seeds)
+    took = time.perf_counter() - start
+    shown = " ".join(sys.argv[1:] if argv is None else argv)
+    index = [
+        "# swarm-mj results",
+        "",
+        f"Written by `python scripts/demo.py {shown}` (`make demo`) in {took:.0f} s "
+        f"({t_experiments:.0f} s for the experiments in both models), "
+        f"swarm-mj {swarm_mj.__version__}.",
+        "",
+        "## The paper's experiments, ideal against physical",
+        "",
+        *experiment_links,
+        "",
+        "Deviation of each physical run from the ideal run of the same scenario and "
+        "seed (distance between corresponding vehicles at each planner iteration; "
+        "the ideal run flies the same speed bound). Each leader switch shifts the "
+        "mission's path by the displacement between the two leaders' last waypoints "
+        "(the paper's relative hand-over), so the lagging physical swarm ends on a "
+        "differently shifted path: the column with centroids aligned is the shape's "
+        "own deviation.",
+        "",
+        *deviation_table(deviations),
+        "",
+        "## The ideal (integrator) model as in the paper, both formation methods",
+        "",
+        "| run | method | final error | converged at | min distance [m] "
+        "| min clearance [m] | goal | leader switches | figure | figure |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+        *[r.replace("](", "](ideal/") for r in rows],
+        "",
+        "Each folder holds `metrics.json`, `trajectory.npz` and its figures. "
+        "`*-methods.png` compares the two formation methods on the same seed.",
+        "",
+        "## The convergence claim (paper Fig. 2)",
+        "",
+        *[c.replace("](", "](claim/") for c in claim],
+        "",
+    ]
+    (build / "README.md").write_text("\n".join(index))
+    (build / "summary.json").write_text(
+        json.dumps({"seconds": took, "experiments_seconds": t_experiments}, indent=2)
+    )
+    return took
 
 
 if __name__ == "__main__":

@@ -20,14 +20,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import tempfile
+import threading
 import time
 import traceback
 from pathlib import Path
 
 from controllers import CONTROLLERS
-from swarm_mj.output import staged_folder
+from swarm_mj.output import check_replaceable, staged_folder
 from swarm_mj.render import CAMERAS, VideoOptions, video_name
 from swarm_mj.scenario import (
     ScenarioError,
@@ -143,31 +145,42 @@ def _positive(kind, low: float, high: float):
 def add_video_arguments(
     parser, help_text: str, *, video: bool = False, camera: str = "chase", speed: float = 1.0
 ) -> None:
-    """The video flags (--video/--no-video, --camera, --size, --fps, --speed)."""
+    """The video flags (--video/--no-video, --camera, --size, --fps, --speed);
+    the others are refused without --video (see `video_options`)."""
     group = parser.add_argument_group("video")
     group.add_argument(
         "--video", action=argparse.BooleanOptionalAction, default=video, help=help_text
     )
-    group.add_argument(
-        "--camera", choices=(*CAMERAS, "both"), default=camera, help=f"default: {camera}"
-    )
-    group.add_argument("--size", type=_size, default=(1280, 720), help="default: 1280x720")
-    group.add_argument("--fps", type=_positive(int, 1, 240), default=30, help="default: 30")
+    group.add_argument("--camera", choices=(*CAMERAS, "both"), help=f"default: {camera}")
+    group.add_argument("--size", type=_size, help="default: 1280x720")
+    group.add_argument("--fps", type=_positive(int, 1, 240), help="default: 30")
     group.add_argument(
         "--speed",
         type=_positive(float, 0.01, 100),
-        default=speed,
         help=f"simulated seconds per second of video (default: {speed:g})",
     )
+    parser.set_defaults(video_defaults={"camera": camera, "speed": speed})
+
+
+VIDEO_FLAGS = ("camera", "size", "fps", "speed", "video_of")
 
 
 def video_options(args) -> list[VideoOptions]:
-    """The VideoOptions the video flags ask for (one per camera)."""
-    cameras = CAMERAS if args.camera == "both" else (args.camera,)
-    w, h = args.size
-    return [
-        VideoOptions(width=w, height=h, fps=args.fps, camera=c, speed=args.speed) for c in cameras
-    ]
+    """The VideoOptions the video flags ask for (one per camera; none without
+    --video, where a video flag is an error rather than silently ignored)."""
+    if not args.video:
+        for flag in VIDEO_FLAGS:
+            if getattr(args, flag, None) is not None:
+                name = "--" + flag.replace("_", "-")
+                raise ScenarioError(f"{name}: has no effect without --video")
+        return []
+    defaults = args.video_defaults
+    camera = args.camera or defaults["camera"]
+    cameras = CAMERAS if camera == "both" else (camera,)
+    w, h = args.size or (1280, 720)
+    fps = args.fps or 30
+    speed = args.speed or defaults["speed"]
+    return [VideoOptions(width=w, height=h, fps=fps, camera=c, speed=speed) for c in cameras]
 
 
 def _list() -> int:
@@ -200,10 +213,11 @@ PHYSICAL_SUMMARY = (
 )
 
 
-def _check_out(out: Path | None, force: bool) -> None:
+def check_out(out: Path | None, force: bool) -> None:
     """Refuse an --out that cannot be written before spending time on the run."""
     if out is None:
         return
+    check_replaceable(out)
     if out.exists():
         if not out.is_dir():
             raise ScenarioError(f"--out {out}: exists and is not a folder")
@@ -221,7 +235,8 @@ def _check_out(out: Path | None, force: bool) -> None:
 def _run(args) -> int:
     if args.video and args.out is None:
         raise ScenarioError("--video: needs --out (the video is written into it)")
-    _check_out(args.out, args.force)
+    videos = video_options(args)
+    check_out(args.out, args.force)
     result = simulate(
         args.scenario,
         args.model,
@@ -233,9 +248,9 @@ def _run(args) -> int:
     if args.out is not None:
         with staged_folder(args.out, force=args.force) as tmp:
             result.write(tmp)
-            if args.video:
+            if videos:
                 label = result.model if result.model == "ideal" else f"physical {args.controller}"
-                for opt in video_options(args):
+                for opt in videos:
                     _render(result, tmp / video_name(opt), opt, label)
     if args.json:
         print(json.dumps(result.metrics))
@@ -283,7 +298,8 @@ def _compare(args) -> int:
     from swarm_mj.compare import compare, report_markdown, run_label
 
     out = args.out if args.out is not None else Path(f"compare-{Path(args.scenario).stem}")
-    _check_out(out, args.force)
+    options = video_options(args)
+    check_out(out, args.force)
     controllers = CONTROLLERS if args.controller == "both" else (args.controller,)
     comparison = compare(
         args.scenario, controllers, seed=args.seed, overrides=args.set, progress=True
@@ -291,7 +307,7 @@ def _compare(args) -> int:
     videos = {}
     if args.video:
         labels = ["ideal"] + [run_label("physical", c) for c in controllers]
-        videos = {label: video_options(args) for label in labels}
+        videos = {label: options for label in labels}
     comparison.write(out, force=args.force, videos=videos, progress=True)
     if args.json:
         print((out / "comparison.json").read_text(), end="")
@@ -312,6 +328,8 @@ def main(argv: list[str] | None = None) -> int:
 def guarded(command, args) -> int:
     """Run `command(args)`: user errors become one line on stderr and exit 2;
     an unexpected error a short message, exit 1, and the traceback in a log."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _interrupt)  # clean up as for Ctrl-C
     try:
         return command(args)
     except (ScenarioError, FileExistsError) as exc:
@@ -326,6 +344,10 @@ def guarded(command, args) -> int:
         where = f" (traceback in {log})" if log else ""
         print(f"swarm-mj: internal error: {type(exc).__name__}: {exc}{where}", file=sys.stderr)
         return 1
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 def _write_log(out: Path | None) -> Path | None:

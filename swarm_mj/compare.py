@@ -99,15 +99,14 @@ class Comparison:
     deviations: dict[str, dict[str, Any]]
     source: str  # the scenario as given: a built-in name or a path
     overrides: tuple[str, ...]
+    speed_bound_added: bool = False  # the file set no planner.max_speed
 
     def commands(self) -> dict[str, str]:
         """The `swarm-mj run` command that gives each run's metrics on its own."""
         base = ["swarm-mj", "run", self.source]
         sets = [f"--set={o}" for o in self.overrides]
-        if self.scenario.planner.max_speed is not None and not any(
-            o.startswith("planner.max_speed=") for o in self.overrides
-        ):
-            sets.append(f"--set=planner.max_speed={self.scenario.planner.max_speed:g}")
+        if self.speed_bound_added:  # the ideal run flew the physical model's default bound
+            sets.append(f"--set=planner.max_speed={self.scenario.planner.max_speed!r}")
         out = {}
         for label, r in self.runs.items():
             model = ["--model", r.model]
@@ -229,7 +228,8 @@ def compare(
         for label, r in runs.items()
         if r.model == "physical"
     }
-    return Comparison(flown, runs, deviations, str(scenario), overrides)
+    added = loaded.planner.max_speed is None
+    return Comparison(flown, runs, deviations, str(scenario), overrides, added)
 
 
 def _fmt(value, spec: str) -> str:

@@ -75,7 +75,7 @@ PAPER_SCENARIOS = tuple(s for e in EXPERIMENTS.values() for s in e.scenarios)
 
 
 def build_parser(experiment: Experiment, prog: str | None = None) -> argparse.ArgumentParser:
-    from swarm_mj.cli import _Parser, _seed, add_video_arguments
+    from swarm_mj.cli import _Parser, _positive, _seed, add_video_arguments
 
     short = {s: s.split("-", 1)[-1] for s in experiment.scenarios}
     parser = _Parser(
@@ -106,13 +106,12 @@ def build_parser(experiment: Experiment, prog: str | None = None) -> argparse.Ar
     default_iterations = experiment.iterations or "the scenario file's"
     parser.add_argument(
         "--iterations",
-        type=_seed,
-        help=f"planner iterations (default: {default_iterations})",
+        type=_positive(int, 1, 10**6),
+        help=f"planner iterations (default: {default_iterations}; after --set)",
     )
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument(
         "--video-of",
-        default="physical",
         help="runs given a video: comma-separated of ideal, physical-lqr, physical-pid, "
         "or 'physical' (the first physical run, the default) or 'all'",
     )
@@ -161,6 +160,7 @@ def run_task(task: Task, progress: bool = False) -> dict:
     videos = {label: list(task.video_options) for label in task.video_labels}
     comparison.write(task.folder, videos=videos, progress=progress)
     data = json.loads((task.folder / "comparison.json").read_text())
+    data["folder"] = task.folder.name  # the scenario's name may be overridden
     data["task_seconds"] = time.perf_counter() - start
     return data
 
@@ -191,6 +191,8 @@ def tasks_from_args(experiment: Experiment, args, root: Path) -> list[Task]:
     if getattr(args, "only", None) is not None:
         short = {s.split("-", 1)[-1]: s for s in experiment.scenarios}
         chosen = [v.strip() for v in args.only.split(",") if v.strip()]
+        if not chosen:
+            raise ScenarioError(f"--only: no scenario named (one of {', '.join(short)})")
         for v in chosen:
             if v not in short:
                 raise ScenarioError(f"--only: {v!r} is not one of {', '.join(short)}")
@@ -204,8 +206,8 @@ def tasks_from_args(experiment: Experiment, args, root: Path) -> list[Task]:
         seed=args.seed,
         iterations=args.iterations,
         overrides=args.set,
-        videos=video_labels(args.video_of, controllers) if args.video else (),
-        video_options=video_options(args) if args.video else (),
+        videos=video_labels(args.video_of or "physical", controllers) if args.video else (),
+        video_options=video_options(args),
     )
 
 
@@ -223,9 +225,12 @@ def make_tasks(
 ) -> list[Task]:
     """One task per scenario of the experiment (`names`: a subset), writing into
     root/<scenario>; `iterations` replaces the experiment's own; `videos`: the
-    labels of the runs to render with each of `video_options`."""
-    iterations = iterations or experiment.iterations
-    overrides = tuple(overrides) + ((f"iterations={iterations}",) if iterations else ())
+    labels of the runs to render with each of `video_options`. The experiment's
+    own iterations come before the user's overrides (which win over it), an
+    explicit `iterations` after them."""
+    own = (f"iterations={experiment.iterations}",) if experiment.iterations else ()
+    given = (f"iterations={iterations}",) if iterations is not None else ()
+    overrides = own + tuple(overrides) + given
     return [
         Task(
             name,
@@ -279,7 +284,7 @@ def run_tasks(tasks: list[Task], workers: int = 0, *, label: str = "") -> list[d
             report(i)
     else:
         context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(workers, mp_context=context) as pool:
+        with ProcessPoolExecutor(workers, mp_context=context, initializer=_quiet_worker) as pool:
             futures = {pool.submit(run_task, t): i for i, t in enumerate(tasks)}
             try:
                 for future in as_completed(futures):
@@ -290,6 +295,14 @@ def run_tasks(tasks: list[Task], workers: int = 0, *, label: str = "") -> list[d
                     f.cancel()
                 raise
     return [results[i] for i in range(len(tasks))]
+
+
+def _quiet_worker() -> None:
+    """On Ctrl-C a worker exits at once, without a traceback of its own; the
+    parent, interrupted too, removes the staging folder."""
+    import signal
+
+    signal.signal(signal.SIGINT, lambda signum, frame: os._exit(130))
 
 
 def finish(experiment: Experiment, root: Path, results: list[dict], command: str) -> None:
@@ -305,12 +318,12 @@ def experiment_figures(experiment: Experiment, root: Path, results: list[dict]) 
     curves, tracking = {}, {}
     for data in results:
         for label in data["runs"]:
-            metrics = json.loads((root / data["scenario"] / label / "metrics.json").read_text())
-            key = f"{data['scenario'].split('-', 1)[-1]}, {label}"
+            metrics = json.loads((root / data["folder"] / label / "metrics.json").read_text())
+            key = f"{data['folder'].split('-', 1)[-1]}, {label}"
             if metrics["formation_error"] is not None:
                 curves[key] = metrics["formation_error"]
             if metrics["mission"] == "tracking":
-                tracking[key] = _leader_error(root / data["scenario"] / label)
+                tracking[key] = _leader_error(root / data["folder"] / label)
     if experiment.name == "formation" and curves:
         plots.plot_formation_error(
             curves, root / "formation_error.png", title="Formation error (paper Fig. 2)"
@@ -322,6 +335,7 @@ def experiment_figures(experiment: Experiment, root: Path, results: list[dict]) 
             tracking,
             dt,
             root / "leader_tracking_error.png",
+            start=dt,  # sample k is the error at x(k+1)
             ylabel="leader's distance to its reference [m]",
             title="Leader tracking error (paper Fig. 3)",
         )
@@ -357,7 +371,7 @@ def index_markdown(
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for data in results:
-        name = data["scenario"]
+        name = data["folder"]
         for label, run in data["runs"].items():
             dev = data["deviation_from_ideal"].get(label)
             dev_text = (
@@ -378,7 +392,7 @@ def index_markdown(
     for fig in figures:
         lines += [f"![{fig}]({fig})", ""]
     for data in results:
-        name = data["scenario"]
+        name = data["folder"]
         lines += [f"### {name}", ""]
         lines += [f"![{key}]({name}/{fig})" for key, fig in data["figures"].items()]
         lines.append("")
@@ -389,14 +403,14 @@ def main(name: str, argv: list[str] | None = None) -> int:
     """The command line of scripts/<name>.py."""
     import sys
 
-    from swarm_mj.cli import _check_out, guarded
+    from swarm_mj.cli import check_out, guarded
     from swarm_mj.output import staged_folder
 
     experiment = EXPERIMENTS[name]
     args = build_parser(experiment).parse_args(argv)
 
     def command(args) -> int:
-        _check_out(args.out, args.force)
+        check_out(args.out, args.force)
         start = time.perf_counter()
         check_tasks(tasks_from_args(experiment, args, args.out))  # before anything is written
         with staged_folder(args.out, force=args.force) as root:

@@ -254,14 +254,16 @@ def plot_series(
     *,
     ylabel: str,
     title: str = "",
+    start: float = 0.0,
 ) -> Path:
-    """One curve per label against time (samples `dt` apart)."""
+    """One curve per label against time (samples `dt` apart from `start`)."""
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     styles = _curve_styles(list(series))
     for label, values in series.items():
         values = np.asarray(values)
         color, style = styles[label]
-        ax.plot(np.arange(values.size) * dt, values, style, color=color, lw=1.3, label=label)
+        t = start + np.arange(values.size) * dt
+        ax.plot(t, values, style, color=color, lw=1.3, label=label)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(ylabel)
     ax.set_ylim(bottom=0)

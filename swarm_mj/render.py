@@ -22,6 +22,7 @@ MP4 through imageio-ffmpeg.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -161,20 +162,24 @@ def render_video(
     qpos_idx = scene.qpos_adr[:, None] + np.arange(7)
     colors = np.column_stack([PALETTE[np.arange(n) % len(PALETTE)], np.ones(n)]).astype(np.float32)
     trail_len = max(2, int(TRAIL_S * options.fps / options.speed))
-    camera = _Camera(options.camera, poses[:, :, :3])
+    # Vehicles in the plan at each frame: active[k + 1] is the set iteration k
+    # planned for (a vehicle lost at k is already out of it).
+    frame_active = active[np.minimum(iters + 1, len(active) - 1)]
+    camera = _Camera(options.camera, poses[:, :, :3], frame_active)
     caption = _Caption(options.width, options.height)
     name = f"{scenario.name} {label}".strip()
     pace = "" if options.speed == 1 else f" ({options.speed:g}x)"
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(f".{path.stem}.partial{path.suffix}")  # renamed when complete
     renderer = mujoco.Renderer(model, height=options.height, width=options.width, max_geom=20000)
     # Shadows cost little on their own; with the floor's reflection they triple
     # the cost of a frame on a CPU renderer (llvmpipe: 110 against 330 ms at 720p).
     renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = options.shadows
     renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = options.reflection
     writer = imageio.get_writer(
-        path,
+        partial,
         fps=options.fps,
         codec="libx264",
         quality=None,
@@ -196,16 +201,16 @@ def render_video(
             renderer.update_scene(data, camera=cam)
             xyz = poses[f, :, :3]
             scn = renderer.scene
-            live = active[min(k + 1, len(active) - 1)]
+            live = frame_active[f]
             size = 0.012 * camera.distance  # markers keep their size on screen
             _add_trails(scn, poses[max(0, f - trail_len) : f + 1, :, :3], colors, live, size)
-            adj = adjacency(positions[k], scenario.swarm.comm_range, active[k])
-            iu, ju = np.nonzero(np.triu(adj))
-            for a, b in zip(iu, ju, strict=True):
+            for a, b in frame_links(positions, active, scenario.swarm.comm_range, k):
                 _add(scn, mujoco.mjtGeom.mjGEOM_LINE, LINK_RGBA, a=xyz[a], b=xyz[b], width=2.0)
             if shape_edges is not None and not single_file[k]:
                 shape = _placed_shape(slots, xyz, live, targets[k], int(leaders[k]), fixed)
                 for a, b in shape_edges:
+                    if not (live[a] and live[b]):
+                        continue  # a lost vehicle's slot is out of the formation
                     _add(
                         scn,
                         mujoco.mjtGeom.mjGEOM_CAPSULE,
@@ -214,7 +219,7 @@ def render_video(
                         b=shape[b],
                         width=0.3 * size,
                     )
-                for p in shape:
+                for p in shape[live]:
                     _add(scn, mujoco.mjtGeom.mjGEOM_SPHERE, SHAPE_RGBA, pos=p, size=0.8 * size)
             for i in np.flatnonzero(live):
                 rgba = (*colors[i, :3], 0.45)
@@ -231,12 +236,27 @@ def render_video(
             frame = renderer.render()
             text = f"{name}    iteration {k}    t = {t:5.2f} s{pace}    leader UAV {lead}"
             writer.append_data(caption.stamp(frame, text))
-    finally:
+    except BaseException:
         writer.close()
         renderer.close()
+        partial.unlink(missing_ok=True)
+        raise
+    writer.close()
+    renderer.close()
+    os.replace(partial, path)
     if progress is not None:
         progress.update(len(times))
     return len(times)
+
+
+def frame_links(positions: np.ndarray, active: np.ndarray, comm_range: float, k: int):
+    """The communication links (i, j), i < j, of the topology at iteration k:
+    the disk graph of the measured x(k) over the vehicles in the plan, as the
+    planner computes it (a vehicle lost at k has none)."""
+    live = active[min(k + 1, len(active) - 1)]
+    adj = adjacency(positions[k], comm_range, live)
+    iu, ju = np.nonzero(np.triu(adj))
+    return list(zip(iu.tolist(), ju.tolist(), strict=True))
 
 
 def _shape_edges(slots: np.ndarray, spacing: float, formation: str):
@@ -310,18 +330,20 @@ def _add_trails(scn, trail: np.ndarray, colors, live: np.ndarray, size: float) -
 class _Camera:
     """A free camera: following the swarm (chase) or fixed on the whole run (overview)."""
 
-    def __init__(self, kind: str, xyz: np.ndarray):
+    def __init__(self, kind: str, xyz: np.ndarray, live: np.ndarray):
         import mujoco
 
         self.kind = kind
         self.xyz = xyz  # (F, N, 3)
+        self.live = live  # (F, N): the vehicles to keep in view (a lost one falls away)
         self.cam = mujoco.MjvCamera()
         self.cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         travel = xyz[-1].mean(axis=0) - xyz[0].mean(axis=0)
         heading = np.degrees(np.arctan2(travel[1], travel[0])) if np.hypot(*travel[:2]) > 1 else 0
         self.cam.azimuth, self.cam.elevation = heading + CHASE_SIDE, CHASE_ELEVATION
         if kind == "overview":
-            lo, hi = xyz.reshape(-1, 3).min(axis=0), xyz.reshape(-1, 3).max(axis=0)
+            seen = xyz[live] if live.any() else xyz.reshape(-1, 3)
+            lo, hi = seen.min(axis=0), seen.max(axis=0)
             # From the side of the overall travel, high up, framing every position.
             self.cam.azimuth, self.cam.elevation = heading + 90.0, -55.0
             self.lookat = (lo + hi) / 2.0
@@ -330,7 +352,7 @@ class _Camera:
             self.lookat, self.distance = self._fit(0)
 
     def _fit(self, f: int) -> tuple[np.ndarray, float]:
-        pts = self.xyz[f]
+        pts = self.xyz[f][self.live[f]] if self.live[f].any() else self.xyz[f]
         centre = pts.mean(axis=0)
         spread = float(np.linalg.norm(pts - centre, axis=1).max())
         return centre, max(3.0, 2.8 * spread + 2.5)

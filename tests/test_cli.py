@@ -137,3 +137,14 @@ def test_the_package_chooses_headless_rendering_unless_the_user_did():
     env["MUJOCO_GL"] = "glfw"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.stdout.strip() == "glfw"
+
+
+@pytest.mark.parametrize("where", [".", ".."])
+def test_out_holding_the_current_folder_is_refused_even_with_force(tmp_path, where):
+    here = tmp_path / "work"
+    here.mkdir()
+    (here / "keep.txt").write_text("mine")
+    out = swarm_mj("run", "formation-square", "--out", where, "--force", cwd=here)
+    assert out.returncode == 2 and "current folder" in out.stderr, out.stderr
+    assert (here / "keep.txt").read_text() == "mine"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["work"]

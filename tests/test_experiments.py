@@ -93,10 +93,38 @@ def test_workers_do_not_change_the_numbers(tmp_path):
     assert not (tmp_path / "one" / "formation-triangle").exists()
 
 
+def test_set_overrides_win_and_a_renamed_scenario_keeps_its_folder(tmp_path):
+    args = ["--only", "square", "--controller", "lqr", "--no-video", "--workers", "1"]
+    out = _script(
+        "formation",
+        "--out",
+        "o",
+        *args,
+        "--set",
+        "iterations=7",
+        "--set",
+        "name=mine",
+        cwd=tmp_path,
+    )
+    assert out.returncode == 0, out.stderr
+    data = json.loads((tmp_path / "o" / "formation-square" / "comparison.json").read_text())
+    assert data["scenario"] == "mine" and data["resolved_scenario"]["iterations"] == 7
+    assert "(formation-square/report.md)" in (tmp_path / "o" / "README.md").read_text()
+    again = _script(
+        "formation", "--out", "p", *args, "--set", "iterations=7", "--iterations", "9", cwd=tmp_path
+    )
+    assert again.returncode == 0, again.stderr
+    data = json.loads((tmp_path / "p" / "formation-square" / "comparison.json").read_text())
+    assert data["resolved_scenario"]["iterations"] == 9  # --iterations comes last
+
+
 @pytest.mark.parametrize(
     "args",
     [
         ["--only", "hexagon"],
+        ["--only", ","],
+        ["--iterations", "0"],
+        ["--no-video", "--camera", "overview"],
         ["--controller", "mpc"],
         ["--video-of", "physical-mpc"],
         ["--size", "64x"],
@@ -106,7 +134,7 @@ def test_workers_do_not_change_the_numbers(tmp_path):
     ],
 )
 def test_script_user_errors_exit_2_and_write_nothing(tmp_path, args):
-    out = _script("formation", "--out", "o", *args, *QUICK, cwd=tmp_path)
+    out = _script("formation", "--out", "o", *QUICK, *args, cwd=tmp_path)
     assert out.returncode == 2, out.stderr
     assert len(out.stderr.strip().splitlines()) == 1, out.stderr
     assert list(tmp_path.iterdir()) == []

@@ -14,6 +14,7 @@ from swarm_mj.render import (
     VideoOptions,
     _placed_shape,
     frame_iterations,
+    frame_links,
     frame_poses,
     frame_times,
     render_video,
@@ -132,4 +133,22 @@ def test_metrics_are_identical_with_and_without_rendering(tmp_path):
 def test_video_needs_an_out_folder(tmp_path):
     out = _cli("run", "formation-square", "--video", cwd=tmp_path)
     assert out.returncode == 2 and "--video" in out.stderr and "--out" in out.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("model", ["ideal", "physical"])
+def test_links_drawn_are_the_planners_topology_even_when_the_leader_is_lost(model):
+    overrides = {"iterations": 30, "faults.leader_loss_iteration": 12, "swarm.comm_range": 3.0}
+    r = swarm_mj.simulate("formation-square", model, overrides=overrides)
+    t = r.trajectory
+    counts = [len(frame_links(t["positions"], t["active"], 3.0, k)) for k in range(30)]
+    assert counts == t["links"].tolist()
+    lost = int(np.flatnonzero(~t["active"][-1])[0])
+    assert all(lost not in pair for pair in frame_links(t["positions"], t["active"], 3.0, 12))
+    assert len(set(counts)) > 1  # the range makes the topology change
+
+
+def test_video_flags_without_video_are_refused(tmp_path):
+    out = _cli("run", "formation-square", "--out", "o", "--size", "320x240", cwd=tmp_path)
+    assert out.returncode == 2 and "--size" in out.stderr and "--video" in out.stderr
     assert list(tmp_path.iterdir()) == []
