@@ -33,8 +33,8 @@ from swarm_mj.planning.topology import adjacency
 from swarm_mj.scenario import Scenario, ScenarioError
 
 CAMERAS = ("chase", "overview")
-# Shadow map (texels a side): 2048 costs a CPU renderer 70 ms less per frame
-# than MuJoCo's 4096, with the same look at 720p.
+# Shadow map (texels a side): 2048 costs a CPU renderer tens of ms less per
+# frame than MuJoCo's 4096, with the same look at 720p.
 SHADOW_MAP = 2048
 TRAIL_S = 3.0  # s of trail behind each vehicle
 TRAIL_SEGMENTS = 30  # per vehicle (a longer trail is drawn coarser)
@@ -174,8 +174,9 @@ def render_video(
     path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_name(f".{path.stem}.partial{path.suffix}")  # renamed when complete
     renderer = mujoco.Renderer(model, height=options.height, width=options.width, max_geom=20000)
-    # Shadows cost little on their own; with the floor's reflection they triple
-    # the cost of a frame on a CPU renderer (llvmpipe: 110 against 330 ms at 720p).
+    # On a CPU renderer (llvmpipe, 720p, 2 cores) a frame costs 92 ms, 164 ms
+    # with shadows, 282 ms with 4x multisampling too and 442 ms with MuJoCo's
+    # defaults (the floor's reflection and a 4096 shadow map as well).
     renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = options.shadows
     renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = options.reflection
     writer = imageio.get_writer(
@@ -197,6 +198,7 @@ def render_video(
             k = int(iters[f])
             data.qpos[qpos_idx] = poses[f]
             mujoco.mj_kinematics(model, data)
+            mujoco.mj_camlight(model, data)  # the lights (and shadows) follow from it
             cam = camera.at(f)
             renderer.update_scene(data, camera=cam)
             xyz = poses[f, :, :3]

@@ -151,7 +151,12 @@ def _add_environment(arena, positions: np.ndarray, obstacles) -> None:
         "geom", name="floor", type="plane", size=[extent, extent, 0.1], material=floor_mat
     )
     arena.worldbody.add(
-        "light", name="sun", pos=[0, 0, 20], dir=[0, 0, -1], directional=True, castshadow=True
+        "light",
+        name="sun",
+        pos=[-8, -6, 20],
+        dir=[0.4, 0.3, -1],  # oblique, so that shadows show beside what casts them
+        directional=True,
+        castshadow=True,
     )
     centre = positions.mean(axis=0)
     arena.worldbody.add(
