@@ -138,7 +138,7 @@ class Comparison:
     def write_into(self, folder: Path, *, videos: dict, progress: bool = False) -> dict[str, list]:
         """As `write`, into an existing folder; returns {label: [video file names]}."""
         from swarm_mj import plots
-        from swarm_mj.progress import Progress
+        from swarm_mj.progress import WORK, Progress
         from swarm_mj.render import frame_times, render_video, video_name
 
         written: dict[str, list] = {}
@@ -151,7 +151,8 @@ class Comparison:
             for opt in options if isinstance(options, list | tuple) else [options]:
                 name = video_name(opt)
                 frames = len(frame_times(r.trajectory, opt))
-                bar = Progress(frames, f"render {self.scenario.name} {label}") if progress else None
+                title = f"render {self.scenario.name} {label}"
+                bar = Progress(frames, title, weight=WORK["frame"]) if progress else None
                 render_video(
                     self.scenario,
                     r.trajectory,

@@ -20,7 +20,7 @@ import argparse
 import json
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -257,20 +257,39 @@ def check_tasks(tasks: list[Task]) -> None:
         vehicle_radius(scenario)  # the vehicle MJCF exists and compiles
 
 
+def task_work(task: Task) -> float:
+    """The work of a task in `progress.WORK` units (its runs and its frames)."""
+    from swarm_mj.progress import WORK
+    from swarm_mj.scenario import load_scenario
+
+    s = load_scenario(task.scenario, list(task.overrides))
+    runs = WORK["ideal"] + WORK["physical"] * len(task.controllers)
+    seconds = s.iterations * s.planner.dt
+    frames = sum(int(np.floor(seconds * o.fps / o.speed + 1e-9)) + 1 for o in task.video_options)
+    return s.iterations * runs + WORK["frame"] * frames * len(task.video_labels)
+
+
 def run_tasks(tasks: list[Task], workers: int = 0, *, label: str = "") -> list[dict]:
     """Run tasks, in worker processes when more than one; results in task order.
 
     Workers are spawned, not forked: a forked child would share the parent's
-    OpenGL state. Progress goes to stderr, one line per finished task."""
+    OpenGL state. The workers' progress adds up in one bar (on a terminal),
+    and a line on stderr says when each task is done."""
     import multiprocessing
     import sys
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    from swarm_mj.progress import Progress
 
     workers = workers or os.cpu_count() or 1
     workers = max(1, min(workers, len(tasks)))
     results: dict[int, dict] = {}
     start = time.perf_counter()
+    bar = None
 
     def report(i: int) -> None:
+        if bar is not None:
+            bar.clear()
         seconds = time.perf_counter() - start
         print(
             f"  [{len(results)}/{len(tasks)}] {label}{tasks[i].scenario} done ({seconds:.0f} s)",
@@ -282,26 +301,41 @@ def run_tasks(tasks: list[Task], workers: int = 0, *, label: str = "") -> list[d
         for i, task in enumerate(tasks):
             results[i] = run_task(task, progress=True)
             report(i)
-    else:
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(workers, mp_context=context, initializer=_quiet_worker) as pool:
-            futures = {pool.submit(run_task, t): i for i, t in enumerate(tasks)}
-            try:
-                for future in as_completed(futures):
+        return [results[i] for i in range(len(tasks))]
+
+    context = multiprocessing.get_context("spawn")
+    counter = context.Value("d", 0.0)
+    bar = Progress(sum(task_work(t) for t in tasks), "  all runs and renders", percent=True)
+    with ProcessPoolExecutor(
+        workers, mp_context=context, initializer=_init_worker, initargs=(counter,)
+    ) as pool:
+        futures = {pool.submit(run_task, t, True): i for i, t in enumerate(tasks)}
+        pending = set(futures)
+        try:
+            while pending:
+                done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                for future in done:
                     results[futures[future]] = future.result()
                     report(futures[future])
-            except BaseException:
-                for f in futures:
-                    f.cancel()
-                raise
+                bar.update(counter.value)
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+        finally:
+            bar.close()
     return [results[i] for i in range(len(tasks))]
 
 
-def _quiet_worker() -> None:
-    """On Ctrl-C a worker exits at once, without a traceback of its own; the
-    parent, interrupted too, removes the staging folder."""
+def _init_worker(counter) -> None:
+    """A worker reports its progress to the parent's counter, and on Ctrl-C
+    exits at once without a traceback of its own (the parent, interrupted too,
+    removes the staging folder)."""
     import signal
 
+    from swarm_mj.progress import report_to
+
+    report_to(counter)
     signal.signal(signal.SIGINT, lambda signum, frame: os._exit(130))
 
 

@@ -15,7 +15,7 @@ from swarm_mj.output import staged_folder
 from swarm_mj.paths import vehicle_path
 from swarm_mj.planning.planner import Planner, obstacle_set
 from swarm_mj.planning.trajectories import duration
-from swarm_mj.progress import Progress
+from swarm_mj.progress import WORK, Progress
 from swarm_mj.record import IterationRecord
 from swarm_mj.scenario import Scenario, ScenarioError, load_scenario
 from swarm_mj.start import initial_positions
@@ -121,7 +121,9 @@ def simulate(
     x = initial_positions(scenario, streams[STREAM_START], radius)
     setup_s = time.perf_counter() - t_setup
 
-    bar = Progress(scenario.iterations, f"{scenario.name} ({model})") if progress else None
+    bar = None
+    if progress:
+        bar = Progress(scenario.iterations, f"{scenario.name} ({model})", weight=WORK[model])
     t_loop = time.perf_counter()
     if model == "ideal":
         trajectory, planner = run_ideal(scenario, x, streams[STREAM_LEADER], bar)
