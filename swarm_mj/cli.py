@@ -6,8 +6,9 @@
                  [--set KEY=VALUE ...] [--out DIR [--video]] [--json]
     swarm-mj compare SCENARIO [--controller lqr|pid|both] [--seed N]
                  [--set KEY=VALUE ...] [--out DIR] [--video]
+    swarm-mj render RUN_DIR [--out FILE.mp4] [video options]
 
-Video options (run and compare): --camera chase|overview|both, --size WxH,
+Video options (run, compare, render): --camera chase|overview|both, --size WxH,
 --fps N, --speed X (simulated seconds per second of video).
 
 User errors (a bad scenario, flag or path) print one line on stderr and exit
@@ -93,6 +94,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--force", action="store_true", help="replace an existing --out folder")
     run.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
     add_video_arguments(run, "render video.mp4 into --out after the run (default: no video)")
+
+    ren = sub.add_parser("render", help="render a video of a saved run (a --out folder)")
+    ren.add_argument("run", type=Path, help="folder with metrics.json and trajectory.npz")
+    ren.add_argument(
+        "--out", type=Path, help="video file (default: RUN/video.mp4, RUN/video-overview.mp4)"
+    )
+    ren.add_argument("--force", action="store_true", help="replace an existing video")
+    add_video_arguments(ren, argparse.SUPPRESS, video=True)
 
     cmp = sub.add_parser(
         "compare", help="run the ideal and the physical model(s) and report their differences"
@@ -294,6 +303,28 @@ def _render(result, path: Path, options: VideoOptions, label: str) -> None:
     )
 
 
+def _render_saved(args) -> int:
+    from swarm_mj.simulate import Result
+
+    if not args.video:
+        raise ScenarioError("--no-video: render makes nothing but a video")
+    result = Result.load(args.run)
+    options = video_options(args)
+    if args.out is not None and len(options) > 1:
+        raise ScenarioError("--out: one file, but --camera both makes two videos")
+    paths = [args.out] if args.out is not None else [args.run / video_name(o) for o in options]
+    for path in paths:
+        if path.suffix.lower() != ".mp4":
+            raise ScenarioError(f"--out {path}: expected an .mp4 file")
+        if path.exists() and not args.force:
+            raise ScenarioError(f"{path}: already exists (use --force to replace it)")
+    m = result.metrics
+    label = m["model"] if m["model"] == "ideal" else f"physical {m.get('controller', '')}".strip()
+    for path, opt in zip(paths, options, strict=True):
+        _render(result, path, opt, label)
+    return 0
+
+
 def _compare(args) -> int:
     from swarm_mj.compare import compare, report_markdown, run_label
 
@@ -321,7 +352,13 @@ def _compare(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    commands = {"list": lambda a: _list(), "show": _show, "compare": _compare, "run": _run}
+    commands = {
+        "list": lambda a: _list(),
+        "show": _show,
+        "compare": _compare,
+        "run": _run,
+        "render": _render_saved,
+    }
     return guarded(commands[args.command], args)
 
 

@@ -51,6 +51,28 @@ class Result:
             self.write(tmp)
         return Path(out_dir)
 
+    @classmethod
+    def load(cls, folder: str | Path) -> Result:
+        """A saved run (`metrics.json` and `trajectory.npz` in `folder`)."""
+        from swarm_mj.scenario import from_dict
+
+        folder = Path(folder)
+        for name in ("metrics.json", "trajectory.npz"):
+            if not (folder / name).is_file():
+                raise ScenarioError(f"{folder}: no {name} (not a saved run)")
+        try:
+            metrics = json.loads((folder / "metrics.json").read_text())
+            raw = dict(metrics["resolved_scenario"])
+        except (ValueError, KeyError, TypeError):
+            raise ScenarioError(f"{folder / 'metrics.json'}: not the metrics of a run") from None
+        raw.pop("source", None)
+        scenario = from_dict(raw, source=str(folder / "metrics.json"))
+        with np.load(folder / "trajectory.npz") as t:
+            trajectory = {key: t[key] for key in t.files}
+        return cls(
+            scenario=scenario, model=metrics["model"], metrics=metrics, trajectory=trajectory
+        )
+
     def write(self, folder: str | Path) -> None:
         """Write `metrics.json` and `trajectory.npz` into an existing `folder`."""
         folder = Path(folder)

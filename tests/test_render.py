@@ -152,3 +152,20 @@ def test_video_flags_without_video_are_refused(tmp_path):
     out = _cli("run", "formation-square", "--out", "o", "--size", "320x240", cwd=tmp_path)
     assert out.returncode == 2 and "--size" in out.stderr and "--video" in out.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_saved_run_renders_later_as_it_would_have_then(tmp_path):
+    base = ["run", "formation-square", "--model", "physical", "--set", "iterations=15"]
+    opts = ["--size", "96x64", "--fps", "5"]
+    assert _cli(*base, "--out", "now", "--video", *opts, cwd=tmp_path).returncode == 0
+    assert _cli(*base, "--out", "later", cwd=tmp_path).returncode == 0
+    out = _cli("render", "later", *opts, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    now, later = _frames(tmp_path / "now" / "video.mp4"), _frames(tmp_path / "later" / "video.mp4")
+    assert now.shape == later.shape == (8, 64, 96, 3)  # 1.5 s at 5 fps
+    assert np.abs(now.astype(int) - later).mean() < 1.0  # the same frames, up to the encoder
+    again = _cli("render", "later", *opts, cwd=tmp_path)
+    assert again.returncode == 2 and "--force" in again.stderr
+    for args in (["render", "nowhere"], ["render", "later", "--out", "x.gif"]):
+        bad = _cli(*args, cwd=tmp_path)
+        assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
