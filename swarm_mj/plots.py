@@ -179,13 +179,7 @@ def plot_deviation(
         ax.plot(t, top, color=color, lw=0.8, alpha=0.7, label=f"{label}: largest")
     threshold = next(iter(deviations.values()))["far_threshold"]
     ax.axhline(threshold, color="tab:red", ls="--", lw=1, label=f"{threshold:g} m")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("distance from the ideal run [m]")
-    ax.set_ylim(bottom=0)
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    return _save(fig, path)
+    return _finish(fig, ax, path, "time [s]", "distance from the ideal run [m]", title)
 
 
 def _equal_axes(ax, pts: np.ndarray) -> None:
@@ -206,16 +200,8 @@ def plot_formation_error(
     for label, err in curves.items():
         color, style = styles[label]
         ax.plot(np.arange(len(err)), 100 * np.asarray(err), style, color=color, lw=1.5, label=label)
-    ax.axvline(20, color="grey", ls=":", lw=1)
-    ax.axvline(50, color="grey", ls=":", lw=1)
-    ax.axhline(20, color="tab:red", ls="--", lw=1, label="20% (paper, iteration 20)")
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("mean formation error [%]")
-    ax.set_ylim(bottom=0)
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    return _save(fig, path)
+    _paper_marks(ax, "20% (paper, iteration 20)")
+    return _finish(fig, ax, path, "iteration", "mean formation error [%]", title)
 
 
 def plot_error_spread(errors: np.ndarray, path: str | Path, *, title: str) -> Path:
@@ -225,16 +211,26 @@ def plot_error_spread(errors: np.ndarray, path: str | Path, *, title: str) -> Pa
     lo, med, hi = np.percentile(100 * errors, [5, 50, 95], axis=0)
     ax.fill_between(k, lo, hi, alpha=0.3, label="5-95% of seeds")
     ax.plot(k, med, lw=1.8, label="median")
+    _paper_marks(ax, "20%")
+    ax.set_yscale("symlog", linthresh=1.0)
+    return _finish(fig, ax, path, "iteration", "mean formation error [%]", title)
+
+
+def _paper_marks(ax, label: str) -> None:
+    """The paper's claim on the formation error: 20% at iteration 20, zero at 50."""
     ax.axvline(20, color="grey", ls=":", lw=1)
     ax.axvline(50, color="grey", ls=":", lw=1)
-    ax.axhline(20, color="tab:red", ls="--", lw=1, label="20%")
-    ax.set_yscale("symlog", linthresh=1.0)
+    ax.axhline(20, color="tab:red", ls="--", lw=1, label=label)
+
+
+def _finish(fig, ax, path, xlabel: str, ylabel: str, title: str, legend_size=8, ncol=1) -> Path:
+    """Labels, a floor at zero, grid and legend of a line plot; then save it."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
     ax.set_ylim(bottom=0)
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("mean formation error [%]")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=legend_size, ncol=ncol)
     return _save(fig, path)
 
 
@@ -264,10 +260,4 @@ def plot_series(
         color, style = styles[label]
         t = start + np.arange(values.size) * dt
         ax.plot(t, values, style, color=color, lw=1.3, label=label)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel(ylabel)
-    ax.set_ylim(bottom=0)
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
-    return _save(fig, path)
+    return _finish(fig, ax, path, "time [s]", ylabel, title, legend_size=7, ncol=2)
