@@ -7,16 +7,7 @@ import sys
 
 import numpy as np
 import pytest
-
-
-def swarm_mj(*args, cwd=None):
-    return subprocess.run(
-        [sys.executable, "-m", "swarm_mj.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=120,
-    )
+from cli_helper import cli as swarm_mj
 
 
 def test_list_names_every_builtin():

@@ -3,23 +3,12 @@ with numbers that match separate `swarm-mj run` calls."""
 
 import json
 import shlex
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from cli_helper import cli as _cli
 
 from swarm_mj.compare import deviation, report_markdown
-
-
-def _cli(*args, cwd):
-    return subprocess.run(
-        [sys.executable, "-m", "swarm_mj.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=600,
-    )
 
 
 def _check_against_runs(tmp_path, scenario, iterations, controllers):

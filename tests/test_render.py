@@ -2,12 +2,11 @@
 and size, changing over time, and never touching the run's numbers."""
 
 import json
-import subprocess
-import sys
 
 import imageio.v2 as imageio
 import numpy as np
 import pytest
+from cli_helper import cli as _cli
 
 import swarm_mj
 from swarm_mj.render import (
@@ -94,16 +93,6 @@ def test_orientation_free_shape_is_fitted_to_the_swarm():
 def test_bad_video_options_are_refused(kwargs):
     with pytest.raises(ScenarioError):
         VideoOptions(**kwargs)
-
-
-def _cli(*args, cwd):
-    return subprocess.run(
-        [sys.executable, "-m", "swarm_mj.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=300,
-    )
 
 
 def test_metrics_are_identical_with_and_without_rendering(tmp_path):
