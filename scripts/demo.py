@@ -146,8 +146,9 @@ def run_paper_experiments(out: Path, args) -> tuple[list[str], dict]:
     lines, deviations = [], {}
     for name, e in experiments.EXPERIMENTS.items():
         mine = [results[i] for i, (n, _) in enumerate(tasks) if n == name]
-        experiments.finish(e, out / name, mine, "python scripts/demo.py (make demo)")
-        lines += [f"- [{e.title}]({name}/README.md)"]
+        figures = experiments.finish(e, out / name, mine, "python scripts/demo.py (make demo)")
+        shown = ", ".join(f"[{Path(f).stem.replace('_', ' ')}]({name}/{f})" for f in figures)
+        lines += [f"- [{e.title}]({name}/README.md)" + (f": {shown}" if shown else "")]
         for data in mine:
             deviations[data["folder"]] = (name, data)
     return lines, deviations
@@ -163,21 +164,31 @@ def deviation_table(deviations: dict) -> list[str]:
     lines = [
         "| scenario | controller | mean [m] | max [m] | share > 0.15 m | "
         "mean, centroids aligned [m] | leader RMSE [m] | final formation error | "
-        "collisions | goal | video |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "collisions | goal | video | figures |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for scenario, (folder, data) in deviations.items():
         for label, d in data["deviation_from_ideal"].items():
             run = data["runs"][label]
             err = run["formation_error_final"]
+            where = f"{folder}/{scenario}"
             videos = data.get("videos", {}).get(label, [])
-            video = ", ".join(f"[{Path(v).name}]({folder}/{scenario}/{v})" for v in videos)
+            video = ", ".join(f"[{Path(v).name}]({where}/{v})" for v in videos)
+            # the comparison's figures on the first row of a scenario, this run's paths on each
+            shared = (
+                data["figures"].items() if label == next(iter(data["deviation_from_ideal"])) else ()
+            )
+            figures = [f"[{key.replace('_', ' ')}]({where}/{f})" for key, f in shared]
+            figures.append(f"[{label} paths]({where}/{label}/trajectories.png)")
+            if shared:
+                figures.append(f"[ideal paths]({where}/ideal/trajectories.png)")
             lines.append(
                 f"| [{scenario}]({folder}/{scenario}/report.md) | {label.split('-')[-1]} | "
                 f"{d['mean_distance']:.3f} | {d['max_distance']:.3f} | {d['far_share']:.1%} | "
                 f"{d['mean_distance_centred']:.3f} | {run['leader_tracking_rmse']:.3f} | "
                 f"{'-' if err is None else f'{err:.4f}'} | {run['collisions']} | "
-                f"{'yes' if run['goal_reached'] else 'no'} | {video or '-'} |"
+                f"{'yes' if run['goal_reached'] else 'no'} | {video or '-'} | "
+                f"{', '.join(figures)} |"
             )
     return lines
 
@@ -257,7 +268,12 @@ def build_results(build: Path, args, argv, start: float) -> float:
         *[r.replace("](", "](ideal/") for r in rows],
         "",
         "Each folder holds `metrics.json`, `trajectory.npz` and its figures. "
-        "`*-methods.png` compares the two formation methods on the same seed.",
+        "Both formation methods on the same seed: "
+        + ", ".join(
+            f"[{p.name.removesuffix('-methods.png')}](ideal/{p.name})"
+            for p in sorted((build / "ideal").glob("*-methods.png"))
+        )
+        + ".",
         "",
         "## The convergence claim (paper Fig. 2)",
         "",

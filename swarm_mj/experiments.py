@@ -339,10 +339,12 @@ def _init_worker(counter) -> None:
     signal.signal(signal.SIGINT, lambda signum, frame: os._exit(130))
 
 
-def finish(experiment: Experiment, root: Path, results: list[dict], command: str) -> None:
-    """The experiment's own figure and its README.md, from the scenarios' outputs."""
+def finish(experiment: Experiment, root: Path, results: list[dict], command: str) -> list[str]:
+    """The experiment's own figures and its README.md, from the scenarios'
+    outputs; returns the figures' file names."""
     figures = experiment_figures(experiment, root, results)
     (root / "README.md").write_text(index_markdown(experiment, results, figures, command))
+    return figures
 
 
 def experiment_figures(experiment: Experiment, root: Path, results: list[dict]) -> list[str]:

@@ -170,8 +170,10 @@ def test_demo_writes_an_index_that_links_every_file(tmp_path):
         assert (root / link).exists(), link
     videos = sorted(p.relative_to(root).as_posix() for p in root.rglob("*.mp4"))
     assert len(videos) == 9  # the LQR flight of each scenario, the corridor from two cameras
-    for v in videos:
-        assert v in index, v
+    # the index links every video, figure and report
+    for pattern in ("*.mp4", "*.png", "report.md"):
+        for path in root.rglob(pattern):
+            assert f"]({path.relative_to(root).as_posix()})" in index, path
     for experiment in EXPERIMENTS:
         sub = (root / experiment / "README.md").read_text()
         for link in [part.split(")", 1)[0] for part in sub.split("](")[1:]]:
