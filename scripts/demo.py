@@ -140,7 +140,7 @@ def run_paper_experiments(out: Path, args) -> tuple[list[str], dict]:
     for name in experiments.EXPERIMENTS:
         (out / name).mkdir()
     # Longest first (the corridor, with two videos), so the workers finish together.
-    order = sorted(range(len(tasks)), key=lambda i: -_cost(tasks[i][1]))
+    order = sorted(range(len(tasks)), key=lambda i: -experiments.task_work(tasks[i][1]))
     done = experiments.run_tasks([tasks[i][1] for i in order], args.workers)
     results = {i: r for i, r in zip(order, done, strict=True)}
     lines, deviations = [], {}
@@ -152,12 +152,6 @@ def run_paper_experiments(out: Path, args) -> tuple[list[str], dict]:
         for data in mine:
             deviations[data["folder"]] = (name, data)
     return lines, deviations
-
-
-def _cost(task) -> float:
-    """Rough relative cost of a task: iterations times videos."""
-    raw = swarm_mj.load_scenario(task.scenario, list(task.overrides))
-    return raw.iterations * (1 + len(task.video_options))
 
 
 def deviation_table(deviations: dict) -> list[str]:
@@ -194,24 +188,24 @@ def deviation_table(deviations: dict) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from swarm_mj.cli import _Parser, _positive, _seed, _size, check_out, guarded
+    from swarm_mj.cli import Parser, bounded, check_out, guarded, non_negative_int, video_size
 
-    parser = _Parser(prog="scripts/demo.py", description=__doc__.splitlines()[0])
+    parser = Parser(prog="scripts/demo.py", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("results"), help="default: results")
     parser.add_argument(
-        "--seeds", type=_positive(int, 1, 10**5), default=100, help="seeds for the claim (100)"
+        "--seeds", type=bounded(int, 1, 10**5), default=100, help="seeds for the claim (100)"
     )
     parser.add_argument(
         "--video", action=argparse.BooleanOptionalAction, default=True, help="default: on"
     )
-    parser.add_argument("--size", type=_size, default=(1280, 720), help="default: 1280x720")
-    parser.add_argument("--fps", type=_positive(int, 1, 240), default=30, help="default: 30")
+    parser.add_argument("--size", type=video_size, default=(1280, 720), help="default: 1280x720")
+    parser.add_argument("--fps", type=bounded(int, 1, 240), default=30, help="default: 30")
     parser.add_argument(
         "--iterations",
-        type=_positive(int, 1, 10**6),
+        type=bounded(int, 1, 10**6),
         help="replace every experiment's iterations (for a quick look)",
     )
-    parser.add_argument("--workers", type=_seed, default=0, help="default: one per core")
+    parser.add_argument("--workers", type=non_negative_int, default=0, help="default: one per core")
     args = parser.parse_args(argv)
 
     def command(args) -> int:

@@ -44,7 +44,7 @@ from swarm_mj.simulate import MODELS, simulate
 EXIT_USER_ERROR = 2
 
 
-class _Parser(argparse.ArgumentParser):
+class Parser(argparse.ArgumentParser):
     """argparse, but with our one-line error format."""
 
     def error(self, message: str):
@@ -56,7 +56,7 @@ def fail(message: str) -> int:
     return EXIT_USER_ERROR
 
 
-def _seed(text: str) -> int:
+def non_negative_int(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
@@ -67,8 +67,8 @@ def _seed(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="swarm-mj", description="Consensus-based control of quadrotor swarms.")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = Parser(prog="swarm-mj", description="Consensus-based control of quadrotor swarms.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
     sub.add_parser("list", help="list the built-in scenarios")
 
@@ -82,7 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--controller", choices=CONTROLLERS, default="lqr", help="physical model only; default: lqr"
     )
-    run.add_argument("--seed", type=_seed, help="replace the scenario's seed")
+    run.add_argument("--seed", type=non_negative_int, help="replace the scenario's seed")
     run.add_argument(
         "--set",
         action="append",
@@ -113,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="both",
         help="physical model's controller(s); default: both",
     )
-    cmp.add_argument("--seed", type=_seed, help="replace the scenario's seed")
+    cmp.add_argument("--seed", type=non_negative_int, help="replace the scenario's seed")
     cmp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     cmp.add_argument(
         "--out", type=Path, help="output folder (default: compare-NAME in the current folder)"
@@ -124,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _size(text: str) -> tuple[int, int]:
+def video_size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
@@ -138,7 +138,7 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _positive(kind, low: float, high: float):
+def bounded(kind, low: float, high: float):
     def parse(text: str):
         try:
             value = kind(text)
@@ -161,11 +161,11 @@ def add_video_arguments(
         "--video", action=argparse.BooleanOptionalAction, default=video, help=help_text
     )
     group.add_argument("--camera", choices=(*CAMERAS, "both"), help=f"default: {camera}")
-    group.add_argument("--size", type=_size, help="default: 1280x720")
-    group.add_argument("--fps", type=_positive(int, 1, 240), help="default: 30")
+    group.add_argument("--size", type=video_size, help="default: 1280x720")
+    group.add_argument("--fps", type=bounded(int, 1, 240), help="default: 30")
     group.add_argument(
         "--speed",
-        type=_positive(float, 0.01, 100),
+        type=bounded(float, 0.01, 100),
         help=f"simulated seconds per second of video (default: {speed:g})",
     )
     parser.set_defaults(video_defaults={"camera": camera, "speed": speed})
@@ -286,15 +286,12 @@ def _run(args) -> int:
 
 
 def _render(result, path: Path, options: VideoOptions, label: str) -> None:
-    from swarm_mj.progress import Progress
-    from swarm_mj.render import frame_times, render_video
+    from swarm_mj.render import render_video
 
-    bar = Progress(len(frame_times(result.trajectory, options)), f"render {path.name}")
     start = time.perf_counter()
     frames = render_video(
-        result.scenario, result.trajectory, path, options, label=label, progress=bar
+        result.scenario, result.trajectory, path, options, label=label, progress=True
     )
-    bar.close()
     seconds = time.perf_counter() - start
     print(
         f"rendered {path.name}: {frames} frames, {options.width}x{options.height}, "

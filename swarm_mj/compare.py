@@ -135,11 +135,10 @@ class Comparison:
             self.write_into(tmp, videos=videos or {}, progress=progress)
         return Path(out)
 
-    def write_into(self, folder: Path, *, videos: dict, progress: bool = False) -> dict[str, list]:
-        """As `write`, into an existing folder; returns {label: [video file names]}."""
+    def write_into(self, folder: Path, *, videos: dict, progress: bool = False) -> None:
+        """As `write`, into an existing folder."""
         from swarm_mj import plots
-        from swarm_mj.progress import WORK, Progress
-        from swarm_mj.render import frame_times, render_video, video_name
+        from swarm_mj.render import render_video, video_name
 
         written: dict[str, list] = {}
         for label, r in self.runs.items():
@@ -150,19 +149,14 @@ class Comparison:
             options = videos.get(label, [])
             for opt in options if isinstance(options, list | tuple) else [options]:
                 name = video_name(opt)
-                frames = len(frame_times(r.trajectory, opt))
-                title = f"render {self.scenario.name} {label}"
-                bar = Progress(frames, title, weight=WORK["frame"]) if progress else None
                 render_video(
                     self.scenario,
                     r.trajectory,
                     folder / label / name,
                     opt,
                     label=label.replace("-", " "),
-                    progress=bar,
+                    progress=progress,
                 )
-                if bar is not None:
-                    bar.close()
                 written[label].append(name)
         figures = self.figures(folder)
         data = self.to_json()
@@ -170,7 +164,6 @@ class Comparison:
         data["videos"] = {k: [f"{k}/{n}" for n in v] for k, v in written.items() if v}
         (folder / "comparison.json").write_text(json.dumps(data, indent=2) + "\n")
         (folder / "report.md").write_text(report_markdown(data))
-        return written
 
     def figures(self, folder: Path) -> dict[str, str]:
         from swarm_mj import plots
@@ -233,7 +226,8 @@ def compare(
     return Comparison(flown, runs, deviations, str(scenario), overrides, added)
 
 
-def _fmt(value, spec: str) -> str:
+def cell(value, spec: str) -> str:
+    """A table cell: "-" for a missing number, yes/no for a flag."""
     if value is None:
         return "-"
     if isinstance(value, bool):
@@ -278,7 +272,7 @@ def report_markdown(data: dict[str, Any]) -> str:
         "|---|" + "---|" * len(labels),
     ]
     for title, key, spec in ROWS:
-        cells = [_fmt(data["runs"][label][key], spec) for label in labels]
+        cells = [cell(data["runs"][label][key], spec) for label in labels]
         lines.append(f"| {title} | " + " | ".join(cells) + " |")
     lines += [
         "",

@@ -75,10 +75,10 @@ PAPER_SCENARIOS = tuple(s for e in EXPERIMENTS.values() for s in e.scenarios)
 
 
 def build_parser(experiment: Experiment, prog: str | None = None) -> argparse.ArgumentParser:
-    from swarm_mj.cli import _Parser, _positive, _seed, add_video_arguments
+    from swarm_mj.cli import Parser, add_video_arguments, bounded, non_negative_int
 
     short = {s: s.split("-", 1)[-1] for s in experiment.scenarios}
-    parser = _Parser(
+    parser = Parser(
         prog=prog or f"scripts/{experiment.name}.py",
         description=f"{experiment.title}: the ideal and the physical model on the same "
         "seed, with videos, figures and a report per scenario. " + experiment.note,
@@ -96,7 +96,7 @@ def build_parser(experiment: Experiment, prog: str | None = None) -> argparse.Ar
             default=",".join(short.values()),
             help=f"comma-separated subset of {', '.join(short.values())} (default: all)",
         )
-    parser.add_argument("--seed", type=_seed, help="replace the scenarios' seeds")
+    parser.add_argument("--seed", type=non_negative_int, help="replace the scenarios' seeds")
     parser.add_argument(
         "--controller",
         choices=(*CONTROLLERS, "both"),
@@ -106,7 +106,7 @@ def build_parser(experiment: Experiment, prog: str | None = None) -> argparse.Ar
     default_iterations = experiment.iterations or "the scenario file's"
     parser.add_argument(
         "--iterations",
-        type=_positive(int, 1, 10**6),
+        type=bounded(int, 1, 10**6),
         help=f"planner iterations (default: {default_iterations}; after --set)",
     )
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
@@ -117,7 +117,7 @@ def build_parser(experiment: Experiment, prog: str | None = None) -> argparse.Ar
     )
     parser.add_argument(
         "--workers",
-        type=_seed,
+        type=non_negative_int,
         default=0,
         help="worker processes (default: one per core, at most one per scenario)",
     )
@@ -260,12 +260,13 @@ def check_tasks(tasks: list[Task]) -> None:
 def task_work(task: Task) -> float:
     """The work of a task in `progress.WORK` units (its runs and its frames)."""
     from swarm_mj.progress import WORK
+    from swarm_mj.render import frame_count
     from swarm_mj.scenario import load_scenario
 
     s = load_scenario(task.scenario, list(task.overrides))
     runs = WORK["ideal"] + WORK["physical"] * len(task.controllers)
     seconds = s.iterations * s.planner.dt
-    frames = sum(int(np.floor(seconds * o.fps / o.speed + 1e-9)) + 1 for o in task.video_options)
+    frames = sum(frame_count(seconds, o) for o in task.video_options)
     return s.iterations * runs + WORK["frame"] * frames * len(task.video_labels)
 
 
@@ -385,17 +386,11 @@ def _leader_error(run_folder: Path) -> np.ndarray:
     return np.linalg.norm(pos[1:][np.arange(leader.size), leader] - target, axis=1)
 
 
-def _f(value, spec: str) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    return format(value, spec)
-
-
 def index_markdown(
     experiment: Experiment, results: list[dict], figures: list[str], command: str
 ) -> str:
+    from swarm_mj.compare import cell
+
     lines = [
         f"# {experiment.title}",
         "",
@@ -417,11 +412,11 @@ def index_markdown(
             video = ", ".join(f"[{Path(v).name}]({name}/{v})" for v in videos) or "-"
             lines.append(
                 f"| [{name}]({name}/report.md) | {label} | {run['status']} | "
-                f"{_f(run['formation_error_final'], '.4f')} | "
-                f"{_f(run['convergence_iteration'], 'd')} | "
+                f"{cell(run['formation_error_final'], '.4f')} | "
+                f"{cell(run['convergence_iteration'], 'd')} | "
                 f"{run['min_interagent_distance']:.3f} | "
-                f"{_f(run['min_obstacle_clearance'], '.3f')} | {run['collisions']} | "
-                f"{run['leader_tracking_rmse']:.4f} | {_f(run['goal_reached'], '')} | "
+                f"{cell(run['min_obstacle_clearance'], '.3f')} | {run['collisions']} | "
+                f"{run['leader_tracking_rmse']:.4f} | {cell(run['goal_reached'], '')} | "
                 f"{dev_text} | {video} |"
             )
     lines += ["", "## Figures", ""]

@@ -85,8 +85,12 @@ def frame_times(trajectory: dict, options: VideoOptions) -> np.ndarray:
     """Simulated times (s) of the frames of a video of `trajectory`: from 0 to
     the end, speed/fps apart."""
     end = float(np.asarray(trajectory["time_s"])[-1])
-    step = options.speed / options.fps
-    return np.arange(int(np.floor(end / step + 1e-9)) + 1) * step
+    return np.arange(frame_count(end, options)) * (options.speed / options.fps)
+
+
+def frame_count(seconds: float, options: VideoOptions) -> int:
+    """Frames of a video of `seconds` of simulated time (both ends included)."""
+    return int(np.floor(seconds * options.fps / options.speed + 1e-9)) + 1
 
 
 def frame_poses(trajectory: dict, times: np.ndarray) -> np.ndarray:
@@ -125,17 +129,23 @@ def render_video(
     options: VideoOptions = VideoOptions(),
     *,
     label: str = "",
-    progress=None,
+    progress: bool = False,
 ) -> int:
     """Render `trajectory` (a `Result.trajectory` of `scenario`) to an MP4 at
     `path`; returns the number of frames. `label` goes into the caption;
-    `progress` is a `swarm_mj.progress.Progress` or None."""
+    `progress`: a progress bar (on a terminal, or a worker's shared counter)."""
     import imageio.v2 as imageio
     import mujoco
 
+    from swarm_mj.progress import WORK, Progress
     from swarm_mj.scene import PALETTE, build_swarm_scene
 
     times = frame_times(trajectory, options)
+    bar = (
+        Progress(len(times), f"render {Path(path).name}", weight=WORK["frame"])
+        if progress
+        else None
+    )
     poses = frame_poses(trajectory, times)
     iters = frame_iterations(trajectory, times)
     positions = np.asarray(trajectory["positions"], float)
@@ -193,8 +203,8 @@ def render_video(
     )
     try:
         for f, t in enumerate(times):
-            if progress is not None:
-                progress.update(f)
+            if bar is not None:
+                bar.update(f)
             k = int(iters[f])
             data.qpos[qpos_idx] = poses[f]
             mujoco.mj_kinematics(model, data)
@@ -242,12 +252,15 @@ def render_video(
         writer.close()
         renderer.close()
         partial.unlink(missing_ok=True)
+        if bar is not None:
+            bar.close()
         raise
     writer.close()
     renderer.close()
     os.replace(partial, path)
-    if progress is not None:
-        progress.update(len(times))
+    if bar is not None:
+        bar.update(len(times))
+        bar.close()
     return len(times)
 
 
