@@ -46,6 +46,10 @@ class LQRDesign:
     closed_loop_poles: np.ndarray  # eigenvalues of A - B K
     params: VehicleParams
     thrust_per_acceleration: np.ndarray  # (4,) N per m/s^2: each rotor's share of m a_z
+    # s: the integral of the position error enters the law as an extra position
+    # error of integral / integral_time (PI action on position; see
+    # `integrate_position_error`).
+    integral_time: float
 
     @property
     def collective_share(self) -> np.ndarray:
@@ -87,6 +91,10 @@ def design_lqr(model: mujoco.MjModel, tolerances: LQRTolerances = LQRTolerances(
     )
     r = np.diag((t.thrust * hover) ** -2.0)
     k, s, poles = control.dlqr(a, b, q, r)
+    # Integral action as slow as the PID's: a zero INTEGRAL_SLOWDOWN times
+    # slower than the slowest closed-loop pole, so it removes steady offsets
+    # (wind, a heavier payload, a weak motor) without reshaping the response.
+    slowest = float(np.min(-np.log(np.abs(np.asarray(poles, complex))) / model.opt.timestep))
     return LQRDesign(
         gain=np.asarray(k),
         hover_command=hover,
@@ -98,7 +106,36 @@ def design_lqr(model: mujoco.MjModel, tolerances: LQRTolerances = LQRTolerances(
         closed_loop_poles=np.asarray(poles),
         params=params,
         thrust_per_acceleration=np.linalg.solve(params.allocation, [1.0, 0, 0, 0]) * params.mass,
+        integral_time=INTEGRAL_SLOWDOWN / slowest,
     )
+
+
+INTEGRAL_SLOWDOWN = 10.0  # as controllers/pid.py
+# The integral runs only while the position error is within its linear range
+# (ERROR_LIMITS) and the velocity error is below INTEGRAL_SPEED (m/s): a steady
+# offset, not a step's transient, which would wind it up. The extra position
+# error it makes is bounded by INTEGRAL_LIMIT (m).
+INTEGRAL_SPEED = 0.1
+INTEGRAL_LIMIT = 0.2
+
+
+def integrate_position_error(
+    design: LQRDesign,
+    integral: np.ndarray,
+    position: np.ndarray,
+    velocity: np.ndarray,
+    ref_position: np.ndarray,
+    ref_velocity: np.ndarray,
+    dt: float,
+) -> np.ndarray:
+    """The integral (N, 3) of the position error (m s) after one step of `dt`."""
+    e = position - ref_position
+    inside = (np.linalg.norm(e, axis=1, keepdims=True) < ERROR_LIMITS["position"]) & (
+        np.abs(velocity - ref_velocity) < INTEGRAL_SPEED
+    )
+    integral = np.where(inside, integral + e * dt, integral)
+    bound = INTEGRAL_LIMIT * design.integral_time
+    return np.clip(integral, -bound, bound)
 
 
 # Saturations applied before the linear law: position error (m), velocity error
@@ -127,11 +164,13 @@ def lqr_commands(
     ref_position: np.ndarray,
     ref_velocity: np.ndarray,
     ref_acceleration: np.ndarray,
+    integral: np.ndarray | None = None,
 ) -> np.ndarray:
     """Rotor thrust commands (N, 4) for N vehicles.
 
     position, velocity (N, 3) world; quat_wxyz (N, 4); body_rate (N, 3) body
-    frame; thrust (N, 4) the rotors' present thrusts; references (N, 3).
+    frame; thrust (N, 4) the rotors' present thrusts; references (N, 3);
+    integral (N, 3) the position error's integral (`integrate_position_error`).
     The reference acceleration is fed forward as the attitude and collective
     thrust that produce it at small angles (yaw held at zero). The linear law is
     only valid near hover, so the position and velocity errors and the fed-forward
@@ -147,8 +186,11 @@ def lqr_commands(
         [-ref_acceleration[:, 1] / g, ref_acceleration[:, 0] / g, np.zeros(len(position))]
     )
     ref_thrust = design.hover_command + ref_acceleration[:, 2:3] * design.thrust_per_acceleration
+    error = position - ref_position
+    if integral is not None:
+        error = error + integral / design.integral_time
     parts = [
-        position - ref_position,
+        error,
         rotation_vector(quat_wxyz) - ref_angle,
         velocity - ref_velocity,
         body_rate,

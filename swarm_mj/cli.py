@@ -39,7 +39,7 @@ from swarm_mj.scenario import (
     read_toml,
     resolve_path,
 )
-from swarm_mj.simulate import MODELS, simulate
+from swarm_mj.simulate import MODELS, Interrupted, simulate
 
 EXIT_USER_ERROR = 2
 
@@ -246,14 +246,17 @@ def _run(args) -> int:
         raise ScenarioError("--video: needs --out (the video is written into it)")
     videos = video_options(args)
     check_out(args.out, args.force)
-    result = simulate(
-        args.scenario,
-        args.model,
-        seed=args.seed,
-        overrides=args.set,
-        controller=args.controller,
-        progress=True,
-    )
+    try:
+        result = simulate(
+            args.scenario,
+            args.model,
+            seed=args.seed,
+            overrides=args.set,
+            controller=args.controller,
+            progress=True,
+        )
+    except Interrupted as stop:
+        return _keep_partial(stop.result, args)
     if args.out is not None:
         with staged_folder(args.out, force=args.force) as tmp:
             result.write(tmp)
@@ -272,17 +275,58 @@ def _run(args) -> int:
         value = m[key]
         text = "-" if value is None else fmt.format(value)
         if key == "status" and value != "ok":  # say where and when it went wrong
-            where = [f"{k} {m[k]}" for k in ("agent", "iteration", "time_s") if k in m]
-            text += f" ({', '.join(where)})"
+            text += f" ({status_detail(m)})"
         print(f"  {key:<25} {text}")
     c = m["collisions"]
     print(
         f"  {'collisions':<25} agent-agent {c['agent_agent']}, "
         f"agent-obstacle {c['agent_obstacle']}, ground {c['ground']}"
     )
+    for warning in m["warnings"]:
+        print(f"  warning: {warning}")
     if args.out is not None:
         print(f"  written to {args.out}/")
     return 0
+
+
+def _keep_partial(result, args) -> int:
+    """Ctrl-C during `run`: keep the partial run (status "interrupted") in --out."""
+    if result is None or args.out is None:
+        print("swarm-mj: interrupted", file=sys.stderr)
+        return 130
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the save
+    try:
+        with staged_folder(args.out, force=args.force) as tmp:
+            result.write(tmp)
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    m = result.metrics
+    print(
+        f"swarm-mj: interrupted after {m['iterations_completed']} of {m['iterations']} "
+        f"iterations; the partial run (status interrupted) is in {args.out}/",
+        file=sys.stderr,
+    )
+    return 130
+
+
+def status_detail(m: dict) -> str:
+    """Where and when a run went wrong, from its metrics: 'agent 1, iteration 72, ...'."""
+    parts = []
+    if "kind" in m:
+        parts.append(m["kind"].replace("_", "-"))
+    if "involved" in m and len(m["involved"]) > 1:
+        parts.append("agents " + " and ".join(str(a) for a in m["involved"]))
+    elif "agent" in m:
+        parts.append(f"agent {m['agent']}")
+    if "iteration" in m:
+        parts.append(f"iteration {m['iteration']}")
+    if "iterations_completed" in m and m["status"] == "interrupted":
+        parts.append(f"after {m['iterations_completed']} of {m['iterations']} iterations")
+    if "time_s" in m:
+        parts.append(f"t = {m['time_s']:g} s")
+    if m.get("position") is not None:
+        parts.append("at ({:.2f}, {:.2f}, {:.2f}) m".format(*m["position"]))
+    return ", ".join(parts)
 
 
 def _render(result, path: Path, options: VideoOptions, label: str) -> None:
@@ -373,6 +417,9 @@ def guarded(command, args) -> int:
     except KeyboardInterrupt:
         print("swarm-mj: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the output was piped into a command that stopped reading
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except Exception as exc:  # noqa: BLE001 - the last resort: short message, log the rest
         log = _write_log(getattr(args, "out", None))
         where = f" (traceback in {log})" if log else ""
@@ -385,10 +432,16 @@ def _interrupt(signum, frame):
 
 
 def _write_log(out: Path | None) -> Path | None:
-    """Keep the traceback beside the output folder, or in the temp folder."""
-    for folder in ([out.parent] if out is not None else []) + [Path(tempfile.gettempdir())]:
+    """Keep the traceback in the output folder: `OUT/error.log` when OUT did not
+    exist (it then holds only the log), beside an existing one (whose results
+    are left as they were), or in the temp folder without --out."""
+    places = []
+    if out is not None:
+        places.append(out.parent / f"{out.name}-error.log" if out.exists() else out / "error.log")
+    places.append(Path(tempfile.gettempdir()) / "swarm-mj-error.log")
+    for log in places:
         try:
-            log = folder / "swarm-mj-error.log"
+            log.parent.mkdir(parents=True, exist_ok=True)
             log.write_text(traceback.format_exc())
             return log
         except OSError:

@@ -47,10 +47,18 @@ def check(
     m = simulate(
         scenario, model="physical", controller=controller, seed=seed, overrides=overrides
     ).metrics
+    row = evaluate(m)
+    row["wall_s"] = round(time.perf_counter() - start, 1)
+    return row
+
+
+def evaluate(m: dict) -> dict:
+    """The criteria applied to the metrics of a physical run (flown for as many
+    iterations as `check` flies)."""
     c = m["collisions"]
     row = {
-        "scenario": scenario,
-        "controller": controller,
+        "scenario": m["scenario"],
+        "controller": m["controller"],
         "status": m["status"],
         "contacts": c["agent_agent"] + c["agent_obstacle"] + c["ground"],
         "formation_error_late": None,
@@ -59,7 +67,6 @@ def check(
         "far_from_reference_share": m["far_from_reference_share"],
         "goal_reached": m.get("goal_reached"),
         "min_obstacle_clearance": m.get("min_obstacle_clearance"),
-        "wall_s": round(time.perf_counter() - start, 1),
     }
     if m.get("formation_error") is not None:
         err = np.asarray(m["formation_error"])

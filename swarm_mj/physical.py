@@ -13,12 +13,14 @@ from __future__ import annotations
 import numpy as np
 
 from controllers import CONTROLLERS
-from controllers.lqr import design_lqr, lqr_commands
+from controllers.estimator import ACCEL_NOISE, KalmanFilter
+from controllers.lqr import design_lqr, integrate_position_error, lqr_commands
 from controllers.mixer import mix
 from controllers.pid import PIDController, design_pid
 from controllers.reference import ReferenceGenerator, acceleration_limit
 from controllers.rows import body_z_up
-from controllers.vehicle import vehicle_params
+from controllers.vehicle import VehicleError, vehicle_params
+from swarm_mj.faults import Sensor, Wind
 from swarm_mj.paths import vehicle_path
 from swarm_mj.planning.planner import Planner
 from swarm_mj.record import IterationRecord
@@ -31,6 +33,7 @@ DEFAULT_MAX_SPEED = 1.5
 RECORD_HZ = 50.0  # rate of the full-state record (for videos)
 FAR_FROM_REFERENCE = 0.15  # m, Crazyswarm2's simulated-flight tolerance
 RUNAWAY_SPEED = 50.0  # m/s: no quadrotor of this kind flies this fast (a runaway)
+RUNAWAY_DISTANCE = 10.0  # m from its reference: the controller has lost the vehicle
 CONTACT_DEBOUNCE = 0.02  # s: a contact lost for less than this and found again is the same one
 
 
@@ -44,11 +47,26 @@ def physical_scenario(scenario: Scenario) -> Scenario:
     return scenario.replace(planner=planner)
 
 
-def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progress=None):
-    """Fly the scenario; returns (trajectory dict, planner, status dict, extra metrics)."""
+def check_vehicle(scenario: Scenario) -> None:
+    """Refuse a vehicle MJCF the controllers cannot fly (see controllers/vehicle.py)."""
+    import mujoco
+
+    path = vehicle_path(scenario.swarm.vehicle)
+    try:
+        vehicle_params(mujoco.MjModel.from_xml_path(str(path)))
+    except VehicleError as exc:
+        raise ScenarioError(f"{scenario.source}: swarm.vehicle: {path}: {exc}") from None
+
+
+def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, progress=None):
+    """Fly the scenario; returns (trajectory, planner, status, contacts, extra metrics).
+
+    `streams`: the run's random generators (`swarm_mj.simulate.random_streams`).
+    """
     import mujoco
 
     from swarm_mj.scene import build_swarm_scene
+    from swarm_mj.simulate import STREAM_LEADER, STREAM_LINKS, STREAM_NOISE, STREAM_WIND
 
     if controller not in CONTROLLERS:
         raise ScenarioError(f"controller: {controller!r} is not one of {', '.join(CONTROLLERS)}")
@@ -76,7 +94,41 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
     control = make_controller(controller, vehicle, n, dt)
     params = control.params
     rotors = RotorForces(params, scene.body_ids, scene.qpos_adr, dt)  # starts at hover
-    planner = Planner(scenario, x0, rng)
+    faults = scenario.faults
+    if faults.motor_degradation:
+        rotors.efficiency = np.ones((n, len(params.rotor_names)))
+        for d in faults.motor_degradation:
+            rotors.efficiency[d.agent, d.motor] = d.factor
+    wind = Wind(faults.wind, n, dt, streams[STREAM_WIND])
+    delay = round(faults.measurement_delay / dt)
+    sensor = Sensor(
+        data.qpos[pos_idx],
+        data.qvel[vel_idx],
+        position_noise=faults.position_noise,
+        velocity_noise=faults.velocity_noise,
+        delay=delay,
+        rng=streams[STREAM_NOISE],
+    )
+    estimator = None
+    if faults.position_noise > 0 or faults.velocity_noise > 0:
+        estimator = KalmanFilter(
+            data.qpos[pos_idx],
+            data.qvel[vel_idx],
+            dt,
+            position_std=faults.position_noise,
+            velocity_std=faults.velocity_noise,
+        )
+    noise_rng = streams[STREAM_NOISE]
+
+    def measure():
+        """What the vehicles know of their positions and velocities now."""
+        position, velocity = sensor.read(data.qpos[pos_idx], data.qvel[vel_idx])
+        if estimator is None:
+            return position, velocity
+        accel = data.qacc[vel_idx] + ACCEL_NOISE * noise_rng.standard_normal((n, 3))
+        return estimator.update(accel, position, velocity)
+
+    planner = Planner(scenario, x0, streams[STREAM_LEADER], streams[STREAM_LINKS])
     ref = ReferenceGenerator(
         x0, scenario.planner.dt, dt, scenario.planner.max_speed, acceleration_limit(params)
     )
@@ -85,64 +137,78 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
     record_every = max(1, round(1.0 / (RECORD_HZ * dt)))
     record = IterationRecord(k_total, n, scenario.planner.dt, data.qpos[pos_idx])
     states, state_t, state_err = [], [], []
-    contacts = _ContactCounter(scene, dt)
+    contacts = _ContactCounter(scene, dt, steps)
     status = {"status": "ok"}
     sq_err, samples, far = 0.0, 0, 0
+    done = 0
 
-    for k in range(k_total):
-        if progress is not None:
-            progress.update(k)
-        out = planner.step(data.qpos[pos_idx])
-        record.step(k, out)
-        rotors.lost = ~planner.active  # a lost vehicle's motors stop
-        ref.new_waypoint(out.positions)
-        for s in range(steps):
-            quat = data.qpos[quat_idx]
-            rot = quat_to_mat(quat)  # once per step, for the controller and the rotors
-            cmd = control(
-                data.qpos[pos_idx],
-                quat,
-                rot,
-                data.qvel[vel_idx],
-                data.qvel[rate_idx],
-                rotors.thrust,
-                ref.position,
-                ref.velocity,
-                ref.acceleration,
-            )
-            rotors.apply(data, cmd, rot)
-            mujoco.mj_step(model, data)
-            if any(data.warning[w].number for w in _INSTABILITY):
-                break  # MuJoCo has reset the state: stop before recording it
-            step = k * steps + s + 1
-            err = data.qpos[pos_idx] - ref.step()[0]  # where it should be now
-            live = planner.active
-            err_sq = np.einsum("ni,ni->n", err[live], err[live])
-            sq_err += float(err_sq.sum())
-            far += int(np.count_nonzero(err_sq > FAR_FROM_REFERENCE**2))
-            samples += int(live.sum())
-            contacts.update(data, step)
-            if status["status"] == "ok":
-                status = _vehicle_failure(data, quat_idx, vel_idx, live, k, step * dt)
-            if step % record_every == 0:
-                states.append(data.qpos[np.c_[pos_idx, quat_idx]].copy())
-                state_t.append(step * dt)
-                state_err.append(np.linalg.norm(err, axis=1))
-        bad = _diverged_agent(data, scene.qpos_adr, scene.qvel_adr)
-        if bad is not None:
-            status = {"status": "diverged", "iteration": k, "agent": bad}
-            # Metrics are scored on the last finite state; `status` says what happened.
-            record.hold(k)
-            break
-        record.reached(k, data.qpos[pos_idx], planner.active)
-        if status["status"] == "ok":
-            grounded = [a for a in contacts.grounded() if planner.active[a]]
-            if grounded:
-                status = {"status": "ground", "iteration": k, "agent": int(grounded[0])}
+    try:
+        for k in range(k_total):
+            if progress is not None:
+                progress.update(k)
+            position, velocity = measure()
+            out = planner.step(position)
+            record.step(k, out)
+            rotors.lost = ~planner.active  # a lost vehicle's motors stop
+            ref.new_waypoint(out.positions)
+            for s in range(steps):
+                if s:
+                    position, velocity = measure()
+                quat = data.qpos[quat_idx]
+                rot = quat_to_mat(quat)  # once per step, for the controller and the rotors
+                cmd = control(
+                    position,
+                    quat,
+                    rot,
+                    velocity,
+                    data.qvel[rate_idx],
+                    rotors.thrust,
+                    ref.position,
+                    ref.velocity,
+                    ref.acceleration,
+                )
+                rotors.apply(data, cmd, rot)
+                if not wind.calm:
+                    data.xfrc_applied[scene.body_ids, :3] += wind.step()
+                mujoco.mj_step(model, data)
+                if any(data.warning[w].number for w in _INSTABILITY):
+                    break  # MuJoCo has reset the state: stop before recording it
+                step = k * steps + s + 1
+                err = data.qpos[pos_idx] - ref.step()[0]  # where it should be now
+                live = planner.active
+                err_sq = np.einsum("ni,ni->n", err[live], err[live])
+                sq_err += float(err_sq.sum())
+                far += int(np.count_nonzero(err_sq > FAR_FROM_REFERENCE**2))
+                samples += int(live.sum())
+                contacts.update(data, step, live)
+                if status["status"] == "ok":
+                    status = _vehicle_failure(
+                        data, pos_idx, quat_idx, vel_idx, err, live, k, step * dt
+                    )
+                if step % record_every == 0:
+                    states.append(data.qpos[np.c_[pos_idx, quat_idx]].copy())
+                    state_t.append(step * dt)
+                    state_err.append(np.linalg.norm(err, axis=1))
+            bad = _diverged_agent(data, scene.qpos_adr, scene.qvel_adr)
+            if bad is not None:
+                status = {"status": "diverged", "iteration": k, "agent": bad}
+                # Metrics are scored on the last finite state; `status` says what happened.
+                record.hold(k)
+                done = k_total
+                break
+            record.reached(k, data.qpos[pos_idx], planner.active)
+            done = k + 1
+    except KeyboardInterrupt:
+        status = {"status": "interrupted", "iterations_completed": done}
+        keep = np.asarray(state_t) <= done * scenario.planner.dt + 1e-9
+        states, state_t, state_err = (
+            [v for v, ok in zip(seq, keep, strict=True) if ok]
+            for seq in (states, state_t, state_err)
+        )
     if progress is not None:
-        progress.update(k_total)
+        progress.update(done)
 
-    trajectory = record.as_dict(planner.slots)
+    trajectory = record.as_dict(planner.slots, done)
     trajectory["state_time_s"] = np.asarray(state_t)
     trajectory["states"] = np.asarray(states).reshape(-1, n, 7)  # x y z qw qx qy qz, RECORD_HZ
     trajectory["tracking_error"] = np.asarray(state_err).reshape(-1, n)  # m, from the reference
@@ -153,6 +219,8 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, rng, progr
         "controller": controller,
         "physics_dt_s": dt,
     }
+    if faults.measurement_delay:
+        extra["measurement_delay_steps"] = delay
     return trajectory, planner, status, contacts.summary(), extra
 
 
@@ -161,16 +229,23 @@ def make_controller(name: str, model, n: int, dt: float):
     a callable (position, quat, rot, velocity, rate, rotor thrust, p_ref, v_ref,
     a_ref) -> rotor thrust commands (N, 4), through the mixer (when rotors
     saturate, thrust and roll/pitch come first). `.params` is the vehicle's."""
-    return _LQRControl(model) if name == "lqr" else _PIDControl(model, n, dt)
+    return _LQRControl(model, n, dt) if name == "lqr" else _PIDControl(model, n, dt)
 
 
 class _LQRControl:
-    def __init__(self, model):
+    def __init__(self, model, n: int, dt: float):
         self.design = design_lqr(model)
         self.params = self.design.params
+        self.integral = np.zeros((n, 3))
+        self.dt = dt
 
     def __call__(self, position, quat, rot, velocity, rate, thrust, p_ref, v_ref, a_ref):
-        cmd = lqr_commands(self.design, position, quat, velocity, rate, thrust, p_ref, v_ref, a_ref)
+        cmd = lqr_commands(
+            self.design, position, quat, velocity, rate, thrust, p_ref, v_ref, a_ref, self.integral
+        )
+        self.integral = integrate_position_error(
+            self.design, self.integral, position, velocity, p_ref, v_ref, self.dt
+        )
         return _mix(self.params, cmd @ self.params.allocation.T)
 
 
@@ -189,14 +264,21 @@ def _mix(p, wrench: np.ndarray) -> np.ndarray:
     return mix(wrench[:, 0], wrench[:, 1:], p.allocation, p.thrust_min, p.thrust_max)
 
 
-def _vehicle_failure(data, quat_idx, vel_idx, live, iteration: int, time_s: float) -> dict:
+def _vehicle_failure(
+    data, pos_idx, quat_idx, vel_idx, error, live, iteration: int, time_s: float
+) -> dict:
     """Status "ok", or what went wrong with a live vehicle at this physics step:
-    upside down ("flipped"), or faster than any quadrotor flies ("diverged", a
-    runaway MuJoCo does not flag because the state is still finite)."""
+    upside down ("flipped"), or a runaway ("diverged": faster than any
+    quadrotor flies, or RUNAWAY_DISTANCE from its reference; MuJoCo does not
+    flag it, the state being finite). `error` (N, 3): position - reference."""
     v = data.qvel[vel_idx]
     checks = (
         ("flipped", body_z_up(data.qpos[quat_idx]) < 0.0),
-        ("diverged", np.einsum("ni,ni->n", v, v) > RUNAWAY_SPEED**2),
+        (
+            "diverged",
+            (np.einsum("ni,ni->n", v, v) > RUNAWAY_SPEED**2)
+            | (np.einsum("ni,ni->n", error, error) > RUNAWAY_DISTANCE**2),
+        ),
     )
     for status, bad in checks:
         agents = np.flatnonzero(bad & live)
@@ -206,6 +288,7 @@ def _vehicle_failure(data, quat_idx, vel_idx, live, iteration: int, time_s: floa
                 "iteration": iteration,
                 "agent": int(agents[0]),
                 "time_s": round(time_s, 9),
+                "position": [float(v) for v in data.qpos[pos_idx[agents[0]]]],
             }
     return {"status": "ok"}
 
@@ -244,9 +327,13 @@ def _diverged_agent(data, qpos_adr: np.ndarray, qvel_adr: np.ndarray) -> int | N
 
 
 class _ContactCounter:
-    """Contact onsets from MuJoCo: agent-agent, agent-obstacle, agent-ground."""
+    """Contact onsets from MuJoCo: agent-agent, agent-obstacle, agent-ground.
 
-    def __init__(self, scene, dt: float):
+    Contacts of lost vehicles (motors stopped: falling, or lying on the floor)
+    are counted apart, as `lost_vehicle`: they are not collisions of the swarm.
+    """
+
+    def __init__(self, scene, dt: float, steps_per_iteration: int = 1):
         self.geom_agent = scene.geom_agent
         self.obstacle = np.zeros(scene.model.ngeom, dtype=bool)
         self.obstacle[scene.obstacle_geoms] = True
@@ -257,10 +344,13 @@ class _ContactCounter:
         # the floor, a grazing wall) is one contact, not one per reappearance.
         self.last_seen: dict[tuple, int] = {}
         self.debounce = max(1, round(CONTACT_DEBOUNCE / dt))
-        self.counts = {"agent_agent": 0, "agent_obstacle": 0, "ground": 0}
+        self.steps = steps_per_iteration
+        self.counts = {"agent_agent": 0, "agent_obstacle": 0, "ground": 0, "lost_vehicle": 0}
         self.events: list[dict] = []
 
-    def update(self, data, step: int) -> None:
+    def update(self, data, step: int, live: np.ndarray | None = None) -> None:
+        """Count the contacts of physics step `step`; `live`: (N,) the vehicles
+        still in the swarm (default: all)."""
         if data.ncon == 0:
             if self.previous:
                 self.previous = set()
@@ -286,22 +376,22 @@ class _ContactCounter:
             seen = self.last_seen.get(key)
             self.last_seen[key] = step
             if key not in now and (seen is None or step - seen > self.debounce):
-                self.counts[key[0]] += 1
-                if len(self.events) < 50:
-                    self.events.append(
-                        {
-                            "kind": key[0],
-                            "time_s": round(step * self.dt, 9),
-                            "agents": [int(v) for v in key[1:]],
-                            "position": [float(v) for v in pos],
-                        }
-                    )
+                if live is not None and not live[list(key[1:])].all():
+                    self.counts["lost_vehicle"] += 1
+                else:
+                    self.counts[key[0]] += 1
+                    if len(self.events) < 50:
+                        self.events.append(
+                            {
+                                "kind": key[0],
+                                "iteration": (step - 1) // self.steps,
+                                "time_s": round(step * self.dt, 9),
+                                "agents": [int(v) for v in key[1:]],
+                                "position": [float(v) for v in pos],
+                            }
+                        )
             now.add(key)
         self.previous = now
-
-    def grounded(self) -> list[int]:
-        """Vehicles touching the floor at the last step."""
-        return sorted(int(key[1]) for key in self.previous if key[0] == "ground")
 
     def summary(self) -> dict:
         return {**self.counts, "events": self.events}

@@ -20,6 +20,9 @@ class IterationRecord:
         self.connected = np.empty(iterations, dtype=bool)
         self.links = np.empty(iterations, dtype=np.int64)
         self.single_file = np.empty(iterations, dtype=bool)
+        self.links_up = np.empty(iterations, dtype=np.int64)
+        # False where the union graph over the connectivity horizon was disconnected.
+        self.jointly_connected = np.empty(iterations, dtype=bool)
         self.positions[0] = x0
 
     def step(self, k: int, out: PlannerStep) -> None:
@@ -31,6 +34,8 @@ class IterationRecord:
             out.links,
             out.single_file,
         )
+        self.links_up[k] = out.links_up
+        self.jointly_connected[k] = out.jointly_connected is not False
 
     def reached(self, k: int, positions: np.ndarray, active: np.ndarray) -> None:
         """Keep x(k+1), where the agents are after iteration k."""
@@ -47,19 +52,28 @@ class IterationRecord:
             self.connected,
             self.links,
             self.single_file,
+            self.links_up,
+            self.jointly_connected,
         ):
             arr[k + 1 :] = arr[k]
 
-    def as_dict(self, slots: np.ndarray) -> dict[str, np.ndarray]:
-        return {
-            "time_s": np.arange(self.positions.shape[0]) * self.dt,
-            "positions": self.positions,
-            "active": self.active,
+    def as_dict(self, slots: np.ndarray, iterations: int | None = None) -> dict[str, np.ndarray]:
+        """The arrays; `iterations`: only the first ones (a run stopped early)."""
+        k = self.waypoints.shape[0] if iterations is None else iterations
+        per_iteration = {
             "waypoints": self.waypoints,
             "leader": self.leader,
             "leader_target": self.leader_target,
             "connected": self.connected,
             "links": self.links,
+            "links_up": self.links_up,
+            "jointly_connected": self.jointly_connected,
             "single_file": self.single_file,
+        }
+        return {
+            "time_s": np.arange(k + 1) * self.dt,
+            "positions": self.positions[: k + 1],
+            "active": self.active[: k + 1],
+            **{key: value[:k] for key, value in per_iteration.items()},
             "slots": slots,
         }

@@ -64,6 +64,9 @@ class RotorForces:
         hover = np.tile(params.hover_rotor_thrusts, (n, 1))
         self.thrust = hover if thrust is None else np.array(thrust, float)
         self.lost = np.zeros(n, dtype=bool)  # vehicles whose motors have stopped
+        # Thrust actually delivered per commanded newton (a degraded motor < 1);
+        # the controllers do not know it. None: all healthy.
+        self.efficiency: np.ndarray | None = None
 
     def apply(
         self, data: mujoco.MjData, command: np.ndarray, rot: np.ndarray | None = None
@@ -71,12 +74,14 @@ class RotorForces:
         """Write this step's wrench into `data.xfrc_applied`, then advance the lag.
 
         `command` (N, 4) is the commanded rotor thrust (N); call before `mj_step`.
+        The wrench replaces whatever `xfrc_applied` held (add other forces after).
         `rot` (N, 3, 3): the vehicles' present orientations, if already computed.
         """
         if rot is None:
             rot = quat_to_mat(data.qpos[self.quat_idx])
-        total = self.thrust.sum(axis=1)
-        torque_body = self.thrust @ self.torque_map.T
+        thrust = self.thrust if self.efficiency is None else self.thrust * self.efficiency
+        total = thrust.sum(axis=1)
+        torque_body = thrust @ self.torque_map.T
         data.xfrc_applied[self.body_ids, :3] = rot[:, :, 2] * total[:, None]
         data.xfrc_applied[self.body_ids, 3:] = np.einsum("nij,nj->ni", rot, torque_body)
         target = np.clip(command, self.lo, self.hi)

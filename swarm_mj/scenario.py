@@ -104,6 +104,9 @@ class Obstacle:
     radius: float | None = None  # m (cylinder)
     height: float | None = None  # m (cylinder)
     name: str | None = None
+    # False: an unmapped obstacle, which the physics (and the collision count)
+    # sees but the planner does not.
+    known: bool = True
 
 
 @dataclass(frozen=True)
@@ -112,8 +115,44 @@ class PhysicsSpec:
 
 
 @dataclass(frozen=True)
+class Blackout:
+    start: int  # iteration at which every link goes down
+    length: int  # iterations it lasts
+
+
+@dataclass(frozen=True)
+class WindSpec:
+    force: Vec3 = (0.0, 0.0, 0.0)  # N, steady, on every vehicle
+    gust_std: float = 0.0  # N, standard deviation of each gust component
+    gust_time: float = 2.0  # s, correlation time of the gusts (Gauss-Markov)
+
+
+@dataclass(frozen=True)
+class MotorDegradation:
+    agent: int
+    motor: int  # index among the vehicle's rotor actuators (MJCF order)
+    factor: float  # thrust scale, 0 (dead) to 1 (healthy)
+
+
+@dataclass(frozen=True)
 class FaultSpec:
+    """Injected faults (see README, "Faults"); the defaults are a healthy swarm."""
+
     leader_loss_iteration: int | None = None
+    link_drop_probability: float = 0.0  # each link, independently, per iteration
+    blackout: tuple[Blackout, ...] = ()  # whole-swarm communication losses
+    # Iterations over which the union of the communication graphs must be
+    # connected (joint connectivity); a run where it is not says so.
+    connectivity_horizon: int = 10
+    position_noise: float = 0.0  # m, standard deviation per axis of measured positions
+    velocity_noise: float = 0.0  # m/s, of measured velocities (physical model)
+    measurement_delay: float = 0.0  # s, age of the measured positions and velocities
+    wind: WindSpec = WindSpec()  # physical model
+    motor_degradation: tuple[MotorDegradation, ...] = ()  # physical model
+
+    @property
+    def any(self) -> bool:
+        return self != FaultSpec(connectivity_horizon=self.connectivity_horizon)
 
 
 @dataclass(frozen=True)
@@ -307,6 +346,54 @@ def box_corners() -> _Check:
     return _Check(parse, "box")
 
 
+class _FieldError(ValueError):
+    """A problem inside a nested table: `path` is appended to the field's name."""
+
+    def __init__(self, path: str, message: str):
+        super().__init__(message)
+        self.path = path
+
+
+def _sub_table(value: Any, fields: Mapping[str, _Check], cls: type, path: str = "") -> Any:
+    """One nested table (e.g. [faults.wind]) parsed into `cls`."""
+    if not isinstance(value, dict):
+        raise _FieldError(path, f"expected a table, got {_show(value)}")
+    out = {}
+    for key, item in value.items():
+        if key not in fields:
+            hint = difflib.get_close_matches(key, list(fields), n=1)
+            extra = f" (did you mean {hint[0]!r}?)" if hint else ""
+            raise _FieldError(f"{path}.{key}", f"unknown key{extra}")
+        if item is None:
+            continue
+        try:
+            out[key] = fields[key].parse(item)
+        except ValueError as exc:
+            raise _FieldError(f"{path}.{key}", str(exc)) from None
+    try:
+        return cls(**out)
+    except TypeError:
+        missing = [f.name for f in dataclasses.fields(cls) if f.name not in out]
+        raise _FieldError(f"{path}.{missing[0]}", "missing (required)") from None
+
+
+def nested_table(fields: Mapping[str, _Check], cls: type) -> _Check:
+    return _Check(lambda v: _sub_table(v, fields, cls), "table")
+
+
+def nested_tables(fields: Mapping[str, _Check], cls: type) -> _Check:
+    """One table, or an array of tables (`[[faults.blackout]]`), as a tuple of `cls`."""
+
+    def parse(v):
+        if isinstance(v, dict):
+            return (_sub_table(v, fields, cls),)
+        if not isinstance(v, (list, tuple)):
+            raise ValueError(f"expected a table or an array of tables, got {_show(v)}")
+        return tuple(_sub_table(item, fields, cls, f"[{i}]") for i, item in enumerate(v))
+
+    return _Check(parse, "tables")
+
+
 # Tables and their fields. Ranges reject the absurd, not the unusual.
 TOP = {
     "name": text(),
@@ -362,7 +449,27 @@ TABLES: dict[str, dict[str, _Check]] = {
         "reshape_hold": integer(0, 1_000_000),
     },
     "physics": {"timestep": real(positive=True, hi=0.05)},
-    "faults": {"leader_loss_iteration": integer(0)},
+    "faults": {
+        "leader_loss_iteration": integer(0),
+        "link_drop_probability": real(lo=0.0, hi=1.0),
+        "blackout": nested_tables({"start": integer(0), "length": integer(1)}, Blackout),
+        "connectivity_horizon": integer(1, 1_000_000),
+        "position_noise": real(lo=0.0, hi=100.0),
+        "velocity_noise": real(lo=0.0, hi=100.0),
+        "measurement_delay": real(lo=0.0, hi=60.0),
+        "wind": nested_table(
+            {
+                "force": vec3(),
+                "gust_std": real(lo=0.0, hi=1e3),
+                "gust_time": real(positive=True, hi=1e4),
+            },
+            WindSpec,
+        ),
+        "motor_degradation": nested_tables(
+            {"agent": integer(0), "motor": integer(0), "factor": real(lo=0.0, hi=1.0)},
+            MotorDegradation,
+        ),
+    },
 }
 OBSTACLE = {
     "kind": choice(OBSTACLE_KINDS),
@@ -371,6 +478,7 @@ OBSTACLE = {
     "size": vec3(positive=True),
     "radius": real(positive=True, hi=1e5),
     "height": real(positive=True, hi=1e5),
+    "known": boolean(),
 }
 
 
@@ -472,8 +580,23 @@ def apply_overrides(raw: dict[str, Any], overrides: Mapping[str, Any], label: st
             if not isinstance(section, dict):
                 raise ScenarioError(f"{label}: {table}: expected a table")
             section[field] = value
+        elif len(parts) == 3 and parts[0] in TABLES and parts[1] in TABLES[parts[0]]:
+            # A key of a nested table: faults.wind.gust_std=0.01
+            table, field, sub = parts
+            if TABLES[table][field].describe not in ("table", "tables"):
+                raise ScenarioError(f"{label}: {table}.{field}: not a table")
+            section = raw.setdefault(table, {})
+            nested = section.setdefault(field, {}) if isinstance(section, dict) else None
+            if not isinstance(nested, dict):
+                raise ScenarioError(
+                    f"{label}: {table}.{field}: an array of tables; set it whole, "
+                    f"e.g. {table}.{field}=[{{...}}, {{...}}]"
+                )
+            nested[sub] = value
         else:
-            raise ScenarioError(f"{label}: override {key!r}: expected KEY or TABLE.KEY")
+            raise ScenarioError(
+                f"{label}: override {key!r}: expected KEY, TABLE.KEY or TABLE.KEY.SUBKEY"
+            )
 
 
 def _check_key(key: str, known: Mapping[str, Any], label: str, table: str) -> None:
@@ -500,7 +623,7 @@ def _parse_table(
         try:
             out[key] = fields[key].parse(value)
         except ValueError as exc:
-            where = f"{table}.{key}" if table else key
+            where = (f"{table}.{key}" if table else key) + getattr(exc, "path", "")
             raise ScenarioError(f"{label}: {where}: {exc}") from None
     return out
 
@@ -672,10 +795,64 @@ def _cross_check(s: Scenario, label: str) -> None:
             f"{pl.repulsion_range:g} m is less than "
             f"swarm.safety_distance ({sw.safety_distance:g} m)",
         )
-    loss = s.faults.leader_loss_iteration
+    if sw.columns is not None and sw.columns > n:
+        _fail(label, "swarm.columns", f"more columns ({sw.columns}) than agents ({n})")
+    if sw.formation not in ("none", "offsets") or sw.offsets is not None:
+        _check_formation_graph(s, label)
+    _check_faults(s, label)
+
+
+def _check_formation_graph(s: Scenario, label: str) -> None:
+    """The formation, once formed, must be one communication graph: agents out of
+    every neighbour's range could not hold their slots."""
+    import numpy as np
+
+    from swarm_mj.planning.formations import pattern_offsets
+    from swarm_mj.planning.topology import adjacency, is_connected
+
+    sw = s.swarm
+    slots = pattern_offsets(
+        sw.formation,
+        sw.agents,
+        sw.spacing,
+        offsets=None if sw.offsets is None else np.array(sw.offsets),
+        columns=sw.columns,
+    )
+    if not is_connected(adjacency(slots, sw.comm_range)):
+        _fail(
+            label,
+            "swarm.comm_range",
+            f"{sw.comm_range:g} m: the {sw.formation} formation of {sw.agents} agents "
+            f"(spacing {sw.spacing:g} m) would not be one connected graph",
+        )
+
+
+ROTORS = 4  # rotors per vehicle (controllers/vehicle.py's conventions)
+
+
+def _check_faults(s: Scenario, label: str) -> None:
+    f = s.faults
+    loss = f.leader_loss_iteration
     if loss is not None and loss >= s.iterations:
         _fail(
             label,
             "faults.leader_loss_iteration",
             f"must be < iterations ({s.iterations}), got {loss}",
         )
+    for i, b in enumerate(f.blackout):
+        if b.start >= s.iterations:
+            _fail(
+                label,
+                f"faults.blackout[{i}].start",
+                f"must be < iterations ({s.iterations}), got {b.start}",
+            )
+    seen = set()
+    for i, d in enumerate(f.motor_degradation):
+        where = f"faults.motor_degradation[{i}]"
+        if d.agent >= s.agents:
+            _fail(label, f"{where}.agent", f"must be < swarm.agents ({s.agents}), got {d.agent}")
+        if d.motor >= ROTORS:
+            _fail(label, f"{where}.motor", f"must be < {ROTORS} (rotors 0-3), got {d.motor}")
+        if (d.agent, d.motor) in seen:
+            _fail(label, where, f"agent {d.agent} motor {d.motor} is degraded twice")
+        seen.add((d.agent, d.motor))

@@ -11,24 +11,54 @@ from typing import Any
 import numpy as np
 
 from swarm_mj import metrics as m
+from swarm_mj.faults import Sensor
 from swarm_mj.output import staged_folder
 from swarm_mj.paths import vehicle_path
 from swarm_mj.planning.planner import Planner, obstacle_set
 from swarm_mj.planning.trajectories import duration
 from swarm_mj.progress import WORK, Progress
 from swarm_mj.record import IterationRecord
-from swarm_mj.scenario import Scenario, ScenarioError, load_scenario
+from swarm_mj.scenario import Scenario, ScenarioError, WindSpec, load_scenario
 from swarm_mj.start import initial_positions
 
 MODELS = ("ideal", "physical")
 
-# Independent random streams, by purpose, so adding one never shifts another.
-STREAM_START, STREAM_LEADER = 0, 1
-_STREAMS = 4
+# Independent random streams, by purpose, so adding one never shifts another
+# (SeedSequence.spawn's i-th child does not depend on how many are spawned).
+STREAM_START, STREAM_LEADER, STREAM_LINKS, STREAM_NOISE, STREAM_WIND = range(5)
+_STREAMS = 5
 
 
 def random_streams(seed: int) -> list[np.random.Generator]:
     return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(_STREAMS)]
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM under the CLI) during a run. `result` is the partial
+    run, its status "interrupted" and its trajectory cut at the last complete
+    iteration; None when no iteration had completed."""
+
+    def __init__(self, result: Result | None):
+        super().__init__()
+        self.result = result
+
+
+def versions() -> dict[str, str]:
+    """The versions a result depends on (bit-identical only for the same ones)."""
+    import platform
+
+    import mujoco
+    import scipy
+
+    import swarm_mj
+
+    return {
+        "swarm_mj": swarm_mj.__version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "mujoco": mujoco.__version__,
+    }
 
 
 @dataclass
@@ -136,7 +166,9 @@ def simulate(
 
     radius = vehicle_radius(scenario)
     if model == "physical":
-        from swarm_mj.physical import physical_scenario
+        from swarm_mj.physical import check_vehicle, physical_scenario
+
+        check_vehicle(scenario)
 
         scenario = physical_scenario(scenario)
     streams = random_streams(scenario.seed)
@@ -147,39 +179,62 @@ def simulate(
     if progress:
         bar = Progress(scenario.iterations, f"{scenario.name} ({model})", weight=WORK[model])
     t_loop = time.perf_counter()
-    if model == "ideal":
-        trajectory, planner = run_ideal(scenario, x, streams[STREAM_LEADER], bar)
-        extra: dict[str, Any] = {}
-        contacts = None
-    else:
-        from swarm_mj.physical import run_physical
+    try:
+        if model == "ideal":
+            flight = run_ideal(scenario, x, streams, bar)
+        else:
+            from swarm_mj.physical import run_physical
 
-        trajectory, planner, status, contacts, extra = run_physical(
-            scenario, controller, x, streams[STREAM_LEADER], bar
-        )
-        extra.update(status)
+            flight = run_physical(scenario, controller, x, streams, bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    trajectory, planner, status, contacts, extra = flight
     wall_s = time.perf_counter() - t_loop
-    if bar is not None:
-        bar.close()
-    metrics = score(scenario, model, planner, trajectory, radius, contacts)
+    if status["status"] == "interrupted" and status["iterations_completed"] == 0:
+        raise Interrupted(None)
+    metrics = score(scenario, model, planner, trajectory, radius, contacts, status)
     metrics.update(extra)
     metrics.update(setup_time_s=setup_s, wall_time_s=wall_s)
-    return Result(scenario=scenario, model=model, metrics=metrics, trajectory=trajectory)
+    result = Result(scenario=scenario, model=model, metrics=metrics, trajectory=trajectory)
+    if status["status"] == "interrupted":
+        raise Interrupted(result)
+    return result
 
 
-def run_ideal(scenario: Scenario, x0: np.ndarray, rng, bar) -> tuple[dict, Planner]:
-    """The paper's integrator model: every agent reaches its waypoint (eq 1)."""
-    planner = Planner(scenario, x0, rng)
-    record = IterationRecord(scenario.iterations, scenario.agents, scenario.planner.dt, x0)
-    for k in range(scenario.iterations):
-        if bar is not None:
-            bar.update(k)
-        out = planner.step(record.positions[k])
-        record.step(k, out)
-        record.reached(k, out.positions, planner.active)
+def run_ideal(scenario: Scenario, x0: np.ndarray, streams, bar):
+    """The paper's integrator model: every agent reaches its waypoint (eq 1),
+    computed from its measured position (with `faults.position_noise`).
+    Returns (trajectory, planner, status, None, extra)."""
+    dt = scenario.planner.dt
+    planner = Planner(scenario, x0, streams[STREAM_LEADER], streams[STREAM_LINKS])
+    record = IterationRecord(scenario.iterations, scenario.agents, dt, x0)
+    # No delay: an integrator knows where it is (where it was sent), and a
+    # delayed copy of its own position would feed back as a spurious dynamic.
+    sensor = Sensor(
+        x0,
+        None,
+        position_noise=scenario.faults.position_noise,
+        velocity_noise=0.0,
+        delay=0,
+        rng=streams[STREAM_NOISE],
+    )
+    status: dict[str, Any] = {"status": "ok"}
+    done = 0
+    try:
+        for k in range(scenario.iterations):
+            if bar is not None:
+                bar.update(k)
+            measured, _ = sensor.read(record.positions[k])
+            out = planner.step(measured)
+            record.step(k, out)
+            record.reached(k, out.positions, planner.active)
+            done = k + 1
+    except KeyboardInterrupt:
+        status = {"status": "interrupted", "iterations_completed": done}
     if bar is not None:
-        bar.update(scenario.iterations)
-    return record.as_dict(planner.slots), planner
+        bar.update(done)
+    return record.as_dict(planner.slots, done), planner, status, None, {}
 
 
 def final_target(scenario: Scenario, planner: Planner) -> np.ndarray:
@@ -212,15 +267,19 @@ def score(
     traj: dict[str, np.ndarray],
     radius: float,
     contacts: dict | None = None,
+    status: dict | None = None,
 ) -> dict[str, Any]:
     """The metrics of a recorded run (see README, "Metrics").
 
     `contacts`: collisions counted by the physics (MuJoCo's contacts); without
     them they are counted from the vehicle spheres along the trajectory.
+    `status`: how the run ended ("ok", "interrupted", "diverged", or a vehicle
+    that "flipped", with where and when); a collision or ground contact of a
+    live vehicle that came first becomes the status.
     """
     ms, sw = scenario.mission, scenario.swarm
     pos, active = traj["positions"], traj["active"]
-    obstacles = obstacle_set(scenario)
+    obstacles = obstacle_set(scenario, known_only=False)
     final_leader = int(traj["leader"][-1])
 
     if sw.formation == "none":
@@ -239,6 +298,11 @@ def score(
     reached = leader_err <= ms.tolerance and spread <= arrival and bool(traj["connected"][-1])
     lead_idx = traj["leader"]
     tracking = pos[1:][np.arange(lead_idx.size), lead_idx] - traj["leader_target"]
+    done = lead_idx.size
+    if contacts is None:
+        contacts = m.collisions(pos, active, radius, obst, scenario.planner.dt)
+    outcome = run_status(status or {"status": "ok"}, contacts)
+    communication = communication_metrics(scenario, traj)
 
     return {
         "scenario": scenario.name,
@@ -247,17 +311,18 @@ def score(
         "agents": scenario.agents,
         "method": scenario.planner.method,
         "mission": ms.kind,
-        "status": "ok",
+        **outcome,
+        "warnings": warnings(scenario, model, communication),
         "iterations": scenario.iterations,
+        "iterations_completed": done,
         "formation_error": None if error is None else error.tolist(),
         "formation_error_final": None if error is None else float(error[-1]),
         "convergence_iteration": conv,
         "min_interagent_distance": float(m.min_pair_distance(pos, active).min()),
         "min_obstacle_distance": obst_min if np.isfinite(obst_min) else None,
         "min_obstacle_clearance": obst_min - radius if np.isfinite(obst_min) else None,
-        "collisions": contacts
-        if contacts is not None
-        else m.collisions(pos, active, radius, obst, scenario.planner.dt),
+        "collisions": contacts,
+        "communication": communication,
         "goal_reached": bool(reached),
         "leader_goal_error": leader_err,
         "swarm_spread": spread,
@@ -269,8 +334,87 @@ def score(
         "disconnected_iterations": int(np.count_nonzero(~traj["connected"])),
         "single_file_iterations": int(np.count_nonzero(traj["single_file"])),
         "vehicle_radius": radius,
-        "sim_time_s": scenario.iterations * scenario.planner.dt,
+        "sim_time_s": done * scenario.planner.dt,
         "wall_time_s": None,
         "setup_time_s": None,
+        "versions": versions(),
         "resolved_scenario": scenario.to_dict(),
     }
+
+
+# What ends a run, or a vehicle's part in it, most severe first: a run that
+# stopped says why; otherwise the first thing that went wrong, in time.
+_STOPPED = ("interrupted", "diverged")
+_CONTACT_STATUS = {"agent_agent": "collision", "agent_obstacle": "collision", "ground": "ground"}
+
+
+def run_status(status: dict, contacts: dict) -> dict[str, Any]:
+    """The metrics' status keys: `status`, and for a failure the `iteration`,
+    `agent`, `time_s` and, where known, the `position`, and for a contact its
+    `kind` and the agents `involved`."""
+    if status["status"] in _STOPPED:
+        return dict(status)
+    candidates = [] if status["status"] == "ok" else [dict(status)]
+    if contacts["events"]:
+        first = contacts["events"][0]  # in time order
+        candidates.append(
+            {
+                "status": _CONTACT_STATUS[first["kind"]],
+                "kind": first["kind"],
+                "iteration": first["iteration"],
+                "agent": first["agents"][0],
+                "involved": first["agents"],
+                "time_s": first["time_s"],
+                "position": first["position"],
+            }
+        )
+    if not candidates:
+        return {"status": "ok"}
+    return min(candidates, key=lambda c: c["time_s"])
+
+
+def communication_metrics(scenario: Scenario, traj: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Links that carried messages, and joint connectivity over the horizon."""
+    joint = traj["jointly_connected"]
+    bad = np.flatnonzero(~joint)
+    in_range = int(traj["links"].sum())
+    return {
+        "link_drop_probability": scenario.faults.link_drop_probability,
+        "delivered_link_share": float(traj["links_up"].sum() / in_range) if in_range else None,
+        "horizon_iterations": scenario.faults.connectivity_horizon,
+        "jointly_connected": bool(bad.size == 0),
+        "not_jointly_connected_iterations": int(bad.size),
+        "first_not_jointly_connected_iteration": int(bad[0]) if bad.size else None,
+    }
+
+
+def warnings(scenario: Scenario, model: str, communication: dict) -> list[str]:
+    """What a reader of the numbers must know: assumptions the run broke, and
+    faults that the model does not represent."""
+    out = []
+    c = communication
+    if not c["jointly_connected"]:
+        out.append(
+            f"the union of the communication graphs over {c['horizon_iterations']} iterations "
+            f"was disconnected at {c['not_jointly_connected_iterations']} iterations, from "
+            f"iteration {c['first_not_jointly_connected_iteration']}: consensus is not "
+            "guaranteed there (faults.connectivity_horizon)"
+        )
+    f = scenario.faults
+    if model == "ideal":
+        ignored = [
+            name
+            for name, on in (
+                ("wind", f.wind != WindSpec()),
+                ("motor_degradation", bool(f.motor_degradation)),
+                ("velocity_noise", f.velocity_noise > 0),
+                ("measurement_delay", f.measurement_delay > 0),
+            )
+            if on
+        ]
+        if ignored:
+            out.append(
+                f"faults.{', faults.'.join(ignored)}: no effect in the ideal model (an "
+                "integrator has no forces, motors or velocity, and knows where it is)"
+            )
+    return out

@@ -21,7 +21,7 @@ _CANDIDATES = 64  # candidate points drawn per agent and attempt
 def initial_positions(scenario: Scenario, rng: np.random.Generator, radius: float) -> np.ndarray:
     """x(0) (N, 3) m. `radius` is the vehicle's collision radius (m)."""
     sw = scenario.swarm
-    obstacles = obstacle_set(scenario)
+    obstacles = obstacle_set(scenario, known_only=False)
     min_gap = max(sw.safety_distance, 2.0 * radius)
     if isinstance(sw.start, tuple):
         x = np.asarray(sw.start, dtype=float)

@@ -139,8 +139,8 @@ def test_a_lost_leader_falls_and_its_ground_contact_is_counted():
         overrides={"iterations": 60, "faults.leader_loss_iteration": 20, "leader.switch_every": 0},
     )
     m, t = r.metrics, r.trajectory
-    assert m["collisions"]["ground"] >= 1  # the counter does count
-    assert m["collisions"]["events"][0]["agents"] == [0]
+    # Its fall is counted, apart from the swarm's collisions.
+    assert m["collisions"]["lost_vehicle"] >= 1 and m["collisions"]["ground"] == 0
     assert t["positions"][-1, 0, 2] < 0.1  # motors stopped: it fell
     assert not t["active"][-1, 0] and t["leader"][-1] != 0
     assert m["status"] == "ok"  # the lost vehicle is out of the swarm, not a failure of it
@@ -157,9 +157,11 @@ class _FakeState:
 def _failure(state, n):
     from swarm_mj.physical import _vehicle_failure
 
+    pos_idx = (7 * np.arange(n))[:, None] + np.arange(3)
     quat_idx = (7 * np.arange(n))[:, None] + np.arange(3, 7)
     vel_idx = (6 * np.arange(n))[:, None] + np.arange(3)
-    return _vehicle_failure(state, quat_idx, vel_idx, np.ones(n, bool), 5, 0.5)
+    error = np.zeros((n, 3))
+    return _vehicle_failure(state, pos_idx, quat_idx, vel_idx, error, np.ones(n, bool), 5, 0.5)
 
 
 def test_a_flipped_or_runaway_vehicle_is_caught_at_the_step():

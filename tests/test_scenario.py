@@ -156,7 +156,7 @@ def test_unknown_scenario_suggests_a_builtin():
         ("swarm.agnets=5", ["swarm.agnets", "did you mean 'agents'"]),
         ("swarn.agents=5", ["swarn", "did you mean 'swarm'"]),
         ("swarm.agents=0", ["swarm.agents", ">= 2"]),
-        ("a.b.c=1", ["expected KEY or TABLE.KEY"]),
+        ("a.b.c=1", ["expected KEY, TABLE.KEY or TABLE.KEY.SUBKEY"]),
     ],
 )
 def test_bad_overrides(override, words):

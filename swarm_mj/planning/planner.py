@@ -16,6 +16,7 @@ import numpy as np
 from swarm_mj.planning import consensus, leader, newton, repulsion, topology
 from swarm_mj.planning.formations import desired_distances, pattern_offsets
 from swarm_mj.planning.obstacles import ObstacleSet, nearest_points, push_out
+from swarm_mj.planning.topology import JointConnectivity
 from swarm_mj.planning.trajectories import step_towards, trajectory_point
 
 if TYPE_CHECKING:  # the planning layer reads scenarios but does not load them
@@ -46,15 +47,21 @@ class PlannerStep:
     positions: np.ndarray  # (N, 3) m, waypoints x(k+1)
     leader: int  # leader during this iteration
     leader_target: np.ndarray  # (3,) m, x*_l(k+1)
-    links: int  # number of undirected communication links at k
-    connected: bool  # the graph of active agents at k is connected
+    links: int  # number of undirected links within communication range at k
+    connected: bool  # the graph of active agents within range at k is connected
     single_file: bool  # the time-varying single-file pattern was in force
+    links_up: int = -1  # links that carried messages (after link drops and blackouts)
+    # The union of the graphs over the last faults.connectivity_horizon
+    # iterations is connected (None until that many iterations have passed).
+    jointly_connected: bool | None = None
 
 
-def obstacle_set(scenario: Scenario) -> ObstacleSet:
-    """Array form of the scenario's obstacles."""
-    boxes = [o for o in scenario.obstacles if o.kind == "box"]
-    cyls = [o for o in scenario.obstacles if o.kind == "cylinder"]
+def obstacle_set(scenario: Scenario, *, known_only: bool = True) -> ObstacleSet:
+    """Array form of the scenario's obstacles: those the planner knows, or all
+    (`known_only=False`: what the physics and the collision count see)."""
+    obstacles = [o for o in scenario.obstacles if o.known or not known_only]
+    boxes = [o for o in obstacles if o.kind == "box"]
+    cyls = [o for o in obstacles if o.kind == "cylinder"]
     return ObstacleSet(
         box_center=np.array([o.center for o in boxes], float).reshape(-1, 3),
         box_half=np.array([o.size for o in boxes], float).reshape(-1, 3) / 2.0,
@@ -71,9 +78,16 @@ class Planner:
       scenario: the validated scenario.
       initial_positions: (N, 3) m, x(0).
       rng: the generator for random leader switching.
+      link_rng: the generator for link drops (`faults.link_drop_probability`).
     """
 
-    def __init__(self, scenario: Scenario, initial_positions: np.ndarray, rng: np.random.Generator):
+    def __init__(
+        self,
+        scenario: Scenario,
+        initial_positions: np.ndarray,
+        rng: np.random.Generator,
+        link_rng: np.random.Generator | None = None,
+    ):
         sw, pl, ms = scenario.swarm, scenario.planner, scenario.mission
         self.scenario = scenario
         self.n = sw.agents
@@ -95,8 +109,13 @@ class Planner:
         self.eps_r = pl.repulsion_range or 2.0 * sw.safety_distance
         self.eps_obstacle = pl.obstacle_range or self.eps_r
         self.rep = dict(gain=pl.repulsion_gain, c_r=pl.repulsion_cr, mu=pl.repulsion_mu)
-        self.obstacles = obstacle_set(scenario)
+        self.obstacles = obstacle_set(scenario)  # the known ones
         self.rng = rng
+        faults = scenario.faults
+        if faults.link_drop_probability > 0 and link_rng is None:
+            raise ValueError("faults.link_drop_probability needs a link_rng")
+        self.link_rng = link_rng
+        self.joint = JointConnectivity(self.n, faults.connectivity_horizon)
 
         x0 = np.asarray(initial_positions, dtype=float)
         self.iteration = 0
@@ -261,7 +280,8 @@ class Planner:
             self.switch_pending = False
             self._hand_over(leader.random_successor(self.rng, self.leader, self.active))
 
-        adj = topology.adjacency(x, self.scenario.swarm.comm_range, self.active)
+        in_range = topology.adjacency(x, self.scenario.swarm.comm_range, self.active)
+        adj = self._communication(k, in_range)
         # Nearest obstacle surfaces, once per iteration for repulsion and reshaping.
         surface, obstacle_dist = nearest_points(x, self.obstacles)
         push_agents, push_obstacles = self._repulsion(x, surface, obstacle_dist)
@@ -316,10 +336,23 @@ class Planner:
             positions=nxt,
             leader=self.leader,
             leader_target=target,
-            links=int(adj.sum() // 2),
-            connected=topology.is_connected(adj, self.active),
+            links=int(in_range.sum() // 2),
+            connected=topology.is_connected(in_range, self.active),
             single_file=self.single_file,
+            links_up=int(adj.sum() // 2),
+            jointly_connected=self.joint.update(k, adj, self.active),
         )
+
+    def _communication(self, k: int, in_range: np.ndarray) -> np.ndarray:
+        """The links that carry messages at iteration k: those in range, less the
+        dropped ones, and none during a blackout. Repulsion and the safety filter
+        do not use them: they stand for on-board sensing of nearby vehicles."""
+        faults = self.scenario.faults
+        if any(b.start <= k < b.start + b.length for b in faults.blackout):
+            return np.zeros_like(in_range)
+        if faults.link_drop_probability > 0:
+            return topology.drop_links(in_range, faults.link_drop_probability, self.link_rng)
+        return in_range
 
     def _safety_filter(self, x: np.ndarray) -> np.ndarray:
         """Keep waypoints at least the safety distance from obstacles and each other.

@@ -1,0 +1,150 @@
+"""Reproducibility, interruption and internal errors."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import swarm_mj
+from swarm_mj.cli import main
+from swarm_mj.simulate import Interrupted, Result
+
+TIMES = ("wall_time_s", "setup_time_s")
+
+
+def _same(a, b):
+    assert {k: v for k, v in a.metrics.items() if k not in TIMES} == {
+        k: v for k, v in b.metrics.items() if k not in TIMES
+    }
+    assert a.trajectory.keys() == b.trajectory.keys()
+    for key in a.trajectory:
+        np.testing.assert_array_equal(a.trajectory[key], b.trajectory[key], err_msg=key)
+
+
+@pytest.mark.parametrize("name", swarm_mj.builtin_scenarios())
+def test_every_builtin_gives_identical_runs_ideal(name):
+    _same(swarm_mj.simulate(name), swarm_mj.simulate(name))
+
+
+@pytest.mark.parametrize("name", swarm_mj.builtin_scenarios())
+def test_every_builtin_gives_identical_runs_physical(name):
+    # 40 iterations (4 s of flight, 2000 physics steps); the full runs in the slow set.
+    runs = [
+        swarm_mj.simulate(name, model="physical", overrides={"iterations": 40}) for _ in range(2)
+    ]
+    _same(*runs)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", swarm_mj.builtin_scenarios())
+@pytest.mark.parametrize("controller", ["lqr", "pid"])
+def test_every_builtin_gives_identical_full_runs_physical(name, controller):
+    _same(*(swarm_mj.simulate(name, model="physical", controller=controller) for _ in range(2)))
+
+
+def test_the_order_of_runs_does_not_matter():
+    first = [
+        swarm_mj.simulate(n, overrides={"iterations": 60}) for n in ("corridor", "aggregation")
+    ]
+    second = [
+        swarm_mj.simulate(n, overrides={"iterations": 60}) for n in ("aggregation", "corridor")
+    ]
+    _same(first[0], second[1])
+    _same(first[1], second[0])
+
+
+def test_metrics_record_the_versions_and_the_resolved_scenario():
+    import mujoco
+
+    m = swarm_mj.simulate("formation-square", overrides={"iterations": 3}).metrics
+    assert m["versions"]["mujoco"] == mujoco.__version__
+    assert m["versions"]["numpy"] == np.__version__
+    assert m["versions"]["swarm_mj"] == swarm_mj.__version__
+    assert m["resolved_scenario"]["faults"]["link_drop_probability"] == 0.0
+    assert m["iterations_completed"] == 3
+
+
+def _interrupt_at(monkeypatch, iteration):
+    """Make the planner raise KeyboardInterrupt (Ctrl-C) at `iteration`."""
+    from swarm_mj.planning.planner import Planner
+
+    real = Planner.step
+
+    def step(self, positions):
+        if self.iteration == iteration:
+            raise KeyboardInterrupt
+        return real(self, positions)
+
+    monkeypatch.setattr(Planner, "step", step)
+
+
+@pytest.mark.parametrize("model", ["ideal", "physical"])
+def test_an_interrupted_run_keeps_its_partial_trajectory(monkeypatch, model):
+    _interrupt_at(monkeypatch, 25)
+    with pytest.raises(Interrupted) as info:
+        swarm_mj.simulate("tracking-sinusoidal", model=model)
+    r = info.value.result
+    m, t = r.metrics, r.trajectory
+    assert m["status"] == "interrupted" and m["iterations_completed"] == 25
+    assert m["iterations"] == 300 and m["sim_time_s"] == pytest.approx(2.5)
+    assert t["positions"].shape[0] == 26 and t["waypoints"].shape[0] == 25
+    assert len(m["formation_error"]) == 26 and np.isfinite(t["positions"]).all()
+    if model == "physical":
+        assert t["state_time_s"][-1] <= 2.5 + 1e-9 and len(t["states"]) == 125
+
+
+def test_an_interrupt_before_the_first_iteration_keeps_nothing(monkeypatch):
+    _interrupt_at(monkeypatch, 0)
+    with pytest.raises(Interrupted) as info:
+        swarm_mj.simulate("formation-square")
+    assert info.value.result is None
+
+
+def test_ctrl_c_in_run_writes_the_partial_run_and_exits_130(monkeypatch, tmp_path, capsys):
+    _interrupt_at(monkeypatch, 40)
+    out = tmp_path / "run"
+    assert main(["run", "formation-square", "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted after 40 of 80 iterations" in err and str(out) in err
+    loaded = Result.load(out)
+    assert loaded.metrics["status"] == "interrupted"
+    assert loaded.trajectory["positions"].shape[0] == 41
+    assert [p.name for p in tmp_path.iterdir()] == ["run"]  # no temporary folder left
+
+
+def test_sigint_stops_a_physical_run_from_the_command_line(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "swarm_mj.cli", "run", "tracking-sinusoidal"]
+        + ["--model", "physical", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(8)  # set-up takes 2-3 s; the 300 iterations take 15 s and more
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == "interrupted" and 0 < m["iterations_completed"] < 300
+    assert "Traceback" not in err
+
+
+def test_an_internal_error_exits_1_and_logs_the_traceback_in_out(monkeypatch, tmp_path, capsys):
+    import swarm_mj.cli as cli
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("something nobody expected")
+
+    monkeypatch.setattr(cli, "simulate", broken)
+    out = tmp_path / "run"
+    assert main(["run", "formation-square", "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "internal error: RuntimeError" in err
+    log = out / "error.log"
+    assert str(log) in err and "Traceback" in log.read_text()
+    assert [p.name for p in out.iterdir()] == ["error.log"]
