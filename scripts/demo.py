@@ -246,9 +246,10 @@ def build_results(build: Path, args, argv, start: float) -> float:
         "",
         "Deviation of each physical run from the ideal run of the same scenario and "
         "seed (distance between corresponding vehicles at each planner iteration; "
-        "the ideal run flies the same speed bound). Each leader switch shifts the "
-        "mission's path by the displacement between the two leaders' last waypoints "
-        "(the paper's relative hand-over), so the lagging physical swarm ends on a "
+        "the ideal run flies the same speed bound and consensus gain). Each leader "
+        "switch shifts the mission's path by the displacement between the two "
+        "leaders' last waypoints (the paper's relative hand-over), so the lagging "
+        "physical swarm ends on a "
         "differently shifted path: the column with centroids aligned is the shape's "
         "own deviation.",
         "",

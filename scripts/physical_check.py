@@ -6,6 +6,7 @@ more than 0.15 m from the reference). Exits 1 if any run fails.
 
     python scripts/physical_check.py                       # all scenarios, lqr and pid
     python scripts/physical_check.py --controllers pid --scenarios corridor --json
+    python scripts/physical_check.py --set planner.step=1.0   # an override for every run
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--controllers", default=",".join(CONTROLLERS))
     parser.add_argument("--seed", type=int, default=None, help="default: each scenario's own")
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = parser.parse_args(argv)
     controllers = [c for c in args.controllers.split(",") if c]
     bad = [c for c in controllers if c not in CONTROLLERS]
@@ -45,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     for scenario in [s for s in args.scenarios.split(",") if s]:
         for controller in controllers:
             try:
-                row = check(scenario, controller, args.seed)
+                row = check(scenario, controller, args.seed, overrides=args.set)
             except ScenarioError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 return 2

@@ -39,7 +39,7 @@ from swarm_mj.scenario import (
     read_toml,
     resolve_path,
 )
-from swarm_mj.simulate import MODELS, Interrupted, simulate
+from swarm_mj.simulate import MODELS, Interrupted, simulate, status_detail
 
 EXIT_USER_ERROR = 2
 
@@ -307,26 +307,6 @@ def _keep_partial(result, args) -> int:
         file=sys.stderr,
     )
     return 130
-
-
-def status_detail(m: dict) -> str:
-    """Where and when a run went wrong, from its metrics: 'agent 1, iteration 72, ...'."""
-    parts = []
-    if "kind" in m:
-        parts.append(m["kind"].replace("_", "-"))
-    if "involved" in m and len(m["involved"]) > 1:
-        parts.append("agents " + " and ".join(str(a) for a in m["involved"]))
-    elif "agent" in m:
-        parts.append(f"agent {m['agent']}")
-    if "iteration" in m:
-        parts.append(f"iteration {m['iteration']}")
-    if "iterations_completed" in m and m["status"] == "interrupted":
-        parts.append(f"after {m['iterations_completed']} of {m['iterations']} iterations")
-    if "time_s" in m:
-        parts.append(f"t = {m['time_s']:g} s")
-    if m.get("position") is not None:
-        parts.append("at ({:.2f}, {:.2f}, {:.2f}) m".format(*m["position"]))
-    return ", ".join(parts)
 
 
 def _render(result, path: Path, options: VideoOptions, label: str) -> None:

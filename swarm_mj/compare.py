@@ -11,6 +11,7 @@ their controllers, not the bound.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shlex
 from dataclasses import dataclass
@@ -21,9 +22,9 @@ import numpy as np
 
 from controllers import CONTROLLERS
 from swarm_mj.output import staged_folder
-from swarm_mj.physical import FAR_FROM_REFERENCE, physical_scenario
+from swarm_mj.physical import FAR_FROM_REFERENCE, physical_defaults, physical_scenario
 from swarm_mj.scenario import Scenario, ScenarioError, load_scenario
-from swarm_mj.simulate import Result, simulate, with_seed
+from swarm_mj.simulate import Result, simulate, status_detail, with_seed
 
 
 def run_label(model: str, controller: str | None = None) -> str:
@@ -71,6 +72,8 @@ def summary(result: Result) -> dict[str, Any]:
     c = m["collisions"]
     return {
         "status": m["status"],
+        "status_detail": None if m["status"] == "ok" else status_detail(m),
+        "warnings": m["warnings"],
         "formation_error_final": m["formation_error_final"],
         "formation_error_mean": None if err is None else float(np.mean(err)),
         "convergence_iteration": conv,
@@ -99,14 +102,16 @@ class Comparison:
     deviations: dict[str, dict[str, Any]]
     source: str  # the scenario as given: a built-in name or a path
     overrides: tuple[str, ...]
-    speed_bound_added: bool = False  # the file set no planner.max_speed
+    # Planner values the file left unset that the physical model's defaults
+    # filled in (the ideal run flies them too): {"max_speed": 1.5, ...}.
+    physical_defaults: dict[str, float] = dataclasses.field(default_factory=dict)
 
     def commands(self) -> dict[str, str]:
         """The `swarm-mj run` command that gives each run's metrics on its own."""
         base = ["swarm-mj", "run", self.source]
         sets = [f"--set={o}" for o in self.overrides]
-        if self.speed_bound_added:  # the ideal run flew the physical model's default bound
-            sets.append(f"--set=planner.max_speed={self.scenario.planner.max_speed!r}")
+        for key, value in self.physical_defaults.items():  # for the ideal run
+            sets.append(f"--set=planner.{key}={value!r}")
         out = {}
         for label, r in self.runs.items():
             model = ["--model", r.model]
@@ -222,7 +227,7 @@ def compare(
         for label, r in runs.items()
         if r.model == "physical"
     }
-    added = loaded.planner.max_speed is None
+    added = physical_defaults(loaded)
     return Comparison(flown, runs, deviations, str(scenario), overrides, added)
 
 
@@ -255,6 +260,10 @@ ROWS = (
 )
 
 
+def _step(planner: dict[str, Any]) -> str:
+    return "the method's default" if planner["step"] is None else format(planner["step"], "g")
+
+
 def report_markdown(data: dict[str, Any]) -> str:
     """report.md from `Comparison.to_json()` (plus its figures and videos)."""
     labels = list(data["runs"])
@@ -263,7 +272,8 @@ def report_markdown(data: dict[str, Any]) -> str:
         "",
         f"Seed {data['seed']}. The ideal model flies the scenario as the physical model "
         "does, with the same speed bound "
-        f"({data['resolved_scenario']['planner']['max_speed']:g} m/s), so the deviation below "
+        f"({data['resolved_scenario']['planner']['max_speed']:g} m/s) and planner step "
+        f"({_step(data['resolved_scenario']['planner'])}), so the deviation below "
         "is the vehicles' and controllers' own.",
         "",
         "## Per model",
@@ -273,7 +283,13 @@ def report_markdown(data: dict[str, Any]) -> str:
     ]
     for title, key, spec in ROWS:
         cells = [cell(data["runs"][label][key], spec) for label in labels]
+        if key == "status":  # where and when it went wrong
+            details = [data["runs"][label].get("status_detail") for label in labels]
+            cells = [f"{c} ({d})" if d else c for c, d in zip(cells, details, strict=True)]
         lines.append(f"| {title} | " + " | ".join(cells) + " |")
+    for label in labels:
+        for warning in data["runs"][label].get("warnings", []):
+            lines.append(f"\nWarning ({label}): {warning}")
     lines += [
         "",
         "Formation error: mean over pairs of | ||x_i - x_j|| - d_ij | / d_ij at each iteration; "

@@ -37,13 +37,34 @@ RUNAWAY_DISTANCE = 10.0  # m from its reference: the controller has lost the veh
 CONTACT_DEBOUNCE = 0.02  # s: a contact lost for less than this and found again is the same one
 
 
+# Consensus gain for physical runs whose scenario sets no planner.step. The
+# paper's full jump (gain 1, eq 4) makes followers answer each other's lag: fed
+# with measured positions that trail their waypoints, two followers of a
+# 3-vehicle swarm ping-pong by about 10 cm every iteration (formation error
+# over the last quarter 0.086 after the corridor's leader is lost, LQR). At
+# 0.7 it is 0.000 (0.5 too), and over the built-in scenarios the tracking
+# RMSE falls 10-35% with both controllers (`python scripts/physical_check.py
+# --set planner.step=1.0` gives the numbers at the full jump).
+DEFAULT_CONSENSUS_GAIN = 0.7
+
+
+def physical_defaults(scenario: Scenario) -> dict[str, float]:
+    """The planner values the physical model flies where the scenario sets none."""
+    pl = scenario.planner
+    out = {}
+    if pl.max_speed is None:
+        out["max_speed"] = DEFAULT_MAX_SPEED
+    if pl.method == "consensus" and pl.step is None:
+        out["step"] = DEFAULT_CONSENSUS_GAIN
+    return out
+
+
 def physical_scenario(scenario: Scenario) -> Scenario:
-    """The scenario as flown: with a speed bound if it has none."""
-    if scenario.planner.max_speed is not None:
+    """The scenario as flown: with a speed bound and a consensus gain if it has none."""
+    added = physical_defaults(scenario)
+    if not added:
         return scenario
-    planner = scenario.planner.__class__(
-        **{**scenario.planner.__dict__, "max_speed": DEFAULT_MAX_SPEED}
-    )
+    planner = scenario.planner.__class__(**{**scenario.planner.__dict__, **added})
     return scenario.replace(planner=planner)
 
 
@@ -119,13 +140,17 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
             velocity_std=faults.velocity_noise,
         )
     noise_rng = streams[STREAM_NOISE]
+    stepped = False  # before the first step, qacc is mj_forward's (no thrust yet)
 
     def measure():
         """What the vehicles know of their positions and velocities now."""
         position, velocity = sensor.read(data.qpos[pos_idx], data.qvel[vel_idx])
         if estimator is None:
             return position, velocity
-        accel = data.qacc[vel_idx] + ACCEL_NOISE * noise_rng.standard_normal((n, 3))
+        # The accelerometer: the acceleration of the last step (zero at the
+        # start, hovering), plus vibration noise.
+        accel = data.qacc[vel_idx] if stepped else np.zeros((n, 3))
+        accel = accel + ACCEL_NOISE * noise_rng.standard_normal((n, 3))
         return estimator.update(accel, position, velocity)
 
     planner = Planner(scenario, x0, streams[STREAM_LEADER], streams[STREAM_LINKS])
@@ -134,6 +159,7 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
     )
 
     k_total = scenario.iterations
+    step = 0
     record_every = max(1, round(1.0 / (RECORD_HZ * dt)))
     record = IterationRecord(k_total, n, scenario.planner.dt, data.qpos[pos_idx])
     states, state_t, state_err = [], [], []
@@ -141,11 +167,15 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
     status = {"status": "ok"}
     sq_err, samples, far = 0.0, 0, 0
     done = 0
+    saved = (sq_err, samples, far, contacts.checkpoint(), status)
 
     try:
         for k in range(k_total):
             if progress is not None:
                 progress.update(k)
+            # Accumulators as they stood before this iteration: an interrupted
+            # run is scored on the iterations it completed.
+            saved = (sq_err, samples, far, contacts.checkpoint(), status)
             position, velocity = measure()
             out = planner.step(position)
             record.step(k, out)
@@ -171,9 +201,10 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
                 if not wind.calm:
                     data.xfrc_applied[scene.body_ids, :3] += wind.step()
                 mujoco.mj_step(model, data)
+                stepped = True
+                step = k * steps + s + 1
                 if any(data.warning[w].number for w in _INSTABILITY):
                     break  # MuJoCo has reset the state: stop before recording it
-                step = k * steps + s + 1
                 err = data.qpos[pos_idx] - ref.step()[0]  # where it should be now
                 live = planner.active
                 err_sq = np.einsum("ni,ni->n", err[live], err[live])
@@ -191,15 +222,27 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
                     state_err.append(np.linalg.norm(err, axis=1))
             bad = _diverged_agent(data, scene.qpos_adr, scene.qvel_adr)
             if bad is not None:
-                status = {"status": "diverged", "iteration": k, "agent": bad}
-                # Metrics are scored on the last finite state; `status` says what happened.
+                status = {
+                    "status": "diverged",
+                    "iteration": k,
+                    "agent": bad,
+                    "time_s": round(step * dt, 9),
+                    "iterations_completed": k,
+                    "first_failure": None if status["status"] == "ok" else status,
+                }
+                # Metrics are scored on the last finite state, held to the end
+                # of the record; `status` says what happened.
                 record.hold(k)
                 done = k_total
                 break
             record.reached(k, data.qpos[pos_idx], planner.active)
             done = k + 1
     except KeyboardInterrupt:
+        sq_err, samples, far, checkpoint, failure = saved
+        contacts.restore(checkpoint)
         status = {"status": "interrupted", "iterations_completed": done}
+        if failure["status"] != "ok":
+            status["first_failure"] = failure
         keep = np.asarray(state_t) <= done * scenario.planner.dt + 1e-9
         states, state_t, state_err = (
             [v for v, ok in zip(seq, keep, strict=True) if ok]
@@ -221,6 +264,14 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
     }
     if faults.measurement_delay:
         extra["measurement_delay_steps"] = delay
+        extra["measurement_delay_s"] = delay * dt  # as applied, in whole physics steps
+    # Warnings that leave the state finite but the physics suspect (a full
+    # contact buffer drops contacts): reported, not fatal.
+    extra["mujoco_warnings"] = {
+        name.removeprefix("mjWARN_").lower(): int(data.warning[w].number)
+        for name, w in mujoco.mjtWarning.__members__.items()
+        if name != "mjNWARNING" and w not in _INSTABILITY and data.warning[w].number
+    }
     return trajectory, planner, status, contacts.summary(), extra
 
 
@@ -268,14 +319,14 @@ def _vehicle_failure(
     data, pos_idx, quat_idx, vel_idx, error, live, iteration: int, time_s: float
 ) -> dict:
     """Status "ok", or what went wrong with a live vehicle at this physics step:
-    upside down ("flipped"), or a runaway ("diverged": faster than any
-    quadrotor flies, or RUNAWAY_DISTANCE from its reference; MuJoCo does not
-    flag it, the state being finite). `error` (N, 3): position - reference."""
+    upside down ("flipped"), or a "runaway": faster than any quadrotor flies,
+    or RUNAWAY_DISTANCE from its reference (MuJoCo does not flag it, the state
+    being finite). `error` (N, 3): position - reference."""
     v = data.qvel[vel_idx]
     checks = (
         ("flipped", body_z_up(data.qpos[quat_idx]) < 0.0),
         (
-            "diverged",
+            "runaway",
             (np.einsum("ni,ni->n", v, v) > RUNAWAY_SPEED**2)
             | (np.einsum("ni,ni->n", error, error) > RUNAWAY_DISTANCE**2),
         ),
@@ -376,8 +427,8 @@ class _ContactCounter:
             seen = self.last_seen.get(key)
             self.last_seen[key] = step
             if key not in now and (seen is None or step - seen > self.debounce):
-                if live is not None and not live[list(key[1:])].all():
-                    self.counts["lost_vehicle"] += 1
+                if live is not None and not live[list(key[1:])].any():
+                    self.counts["lost_vehicle"] += 1  # only lost vehicles involved
                 else:
                     self.counts[key[0]] += 1
                     if len(self.events) < 50:
@@ -392,6 +443,14 @@ class _ContactCounter:
                         )
             now.add(key)
         self.previous = now
+
+    def checkpoint(self) -> tuple:
+        return dict(self.counts), len(self.events), set(self.previous), dict(self.last_seen)
+
+    def restore(self, checkpoint: tuple) -> None:
+        counts, events, self.previous, self.last_seen = checkpoint
+        self.counts = dict(counts)
+        del self.events[events:]
 
     def summary(self) -> dict:
         return {**self.counts, "events": self.events}

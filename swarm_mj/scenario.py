@@ -286,13 +286,15 @@ def choice(options: Iterable[str]) -> _Check:
     return _Check(parse, "choice")
 
 
-def vec3(*, positive: bool = False) -> _Check:
+def vec3(*, positive: bool = False, bound: float = 1e6) -> _Check:
     def parse(v):
         if not isinstance(v, (list, tuple)) or len(v) != 3:
             raise ValueError(f"expected 3 numbers [x, y, z], got {_show(v)}")
         out = tuple(_number(x, integer=False) for x in v)
         if positive and min(out) <= 0:
             raise ValueError(f"every component must be > 0, got {list(out)}")
+        if max(abs(x) for x in out) > bound:
+            raise ValueError(f"every component must be within +-{bound:g}, got {list(out)}")
         return out
 
     return _Check(parse, "vector")
@@ -385,8 +387,8 @@ def nested_tables(fields: Mapping[str, _Check], cls: type) -> _Check:
     """One table, or an array of tables (`[[faults.blackout]]`), as a tuple of `cls`."""
 
     def parse(v):
-        if isinstance(v, dict):
-            return (_sub_table(v, fields, cls),)
+        if isinstance(v, dict):  # one table: named [0], as in the array it stands for
+            return (_sub_table(v, fields, cls, "[0]"),)
         if not isinstance(v, (list, tuple)):
             raise ValueError(f"expected a table or an array of tables, got {_show(v)}")
         return tuple(_sub_table(item, fields, cls, f"[{i}]") for i, item in enumerate(v))
@@ -459,7 +461,7 @@ TABLES: dict[str, dict[str, _Check]] = {
         "measurement_delay": real(lo=0.0, hi=60.0),
         "wind": nested_table(
             {
-                "force": vec3(),
+                "force": vec3(bound=1e3),  # N
                 "gust_std": real(lo=0.0, hi=1e3),
                 "gust_time": real(positive=True, hi=1e4),
             },
@@ -580,9 +582,12 @@ def apply_overrides(raw: dict[str, Any], overrides: Mapping[str, Any], label: st
             if not isinstance(section, dict):
                 raise ScenarioError(f"{label}: {table}: expected a table")
             section[field] = value
-        elif len(parts) == 3 and parts[0] in TABLES and parts[1] in TABLES[parts[0]]:
+        elif len(parts) == 3:
             # A key of a nested table: faults.wind.gust_std=0.01
             table, field, sub = parts
+            if table not in TABLES:
+                _unknown(table, TABLES, label, "", what="table")
+            _check_key(field, TABLES[table], label, table)
             if TABLES[table][field].describe not in ("table", "tables"):
                 raise ScenarioError(f"{label}: {table}.{field}: not a table")
             section = raw.setdefault(table, {})

@@ -195,6 +195,14 @@ def simulate(
         raise Interrupted(None)
     metrics = score(scenario, model, planner, trajectory, radius, contacts, status)
     metrics.update(extra)
+    delay = scenario.faults.measurement_delay
+    if model == "physical" and delay and abs(extra["measurement_delay_s"] - delay) > 1e-12:
+        metrics["warnings"].append(
+            f"faults.measurement_delay: {delay:g} s was applied as "
+            f"{extra['measurement_delay_steps']} physics steps ({extra['measurement_delay_s']:g} s)"
+        )
+    for name, count in extra.get("mujoco_warnings", {}).items():
+        metrics["warnings"].append(f"MuJoCo warned {count} times: {name}")
     metrics.update(setup_time_s=setup_s, wall_time_s=wall_s)
     result = Result(scenario=scenario, model=model, metrics=metrics, trajectory=trajectory)
     if status["status"] == "interrupted":
@@ -298,10 +306,11 @@ def score(
     reached = leader_err <= ms.tolerance and spread <= arrival and bool(traj["connected"][-1])
     lead_idx = traj["leader"]
     tracking = pos[1:][np.arange(lead_idx.size), lead_idx] - traj["leader_target"]
-    done = lead_idx.size
+    status = status or {"status": "ok"}
+    done = status.get("iterations_completed", lead_idx.size)
     if contacts is None:
         contacts = m.collisions(pos, active, radius, obst, scenario.planner.dt)
-    outcome = run_status(status or {"status": "ok"}, contacts)
+    outcome = run_status(status, contacts)
     communication = communication_metrics(scenario, traj)
 
     return {
@@ -351,9 +360,20 @@ _CONTACT_STATUS = {"agent_agent": "collision", "agent_obstacle": "collision", "g
 def run_status(status: dict, contacts: dict) -> dict[str, Any]:
     """The metrics' status keys: `status`, and for a failure the `iteration`,
     `agent`, `time_s` and, where known, the `position`, and for a contact its
-    `kind` and the agents `involved`."""
+    `kind` and the agents `involved`. A run that stopped (interrupted,
+    diverged) keeps what had gone wrong before as `first_failure`."""
     if status["status"] in _STOPPED:
-        return dict(status)
+        out = {k: v for k, v in status.items() if k != "first_failure"}
+        earlier = _first_failure(status.get("first_failure") or {"status": "ok"}, contacts)
+        if earlier["status"] != "ok" and (
+            out["status"] == "interrupted" or earlier["time_s"] < out["time_s"]
+        ):
+            out["first_failure"] = earlier
+        return out
+    return _first_failure(status, contacts)
+
+
+def _first_failure(status: dict, contacts: dict) -> dict[str, Any]:
     candidates = [] if status["status"] == "ok" else [dict(status)]
     if contacts["events"]:
         first = contacts["events"][0]  # in time order
@@ -373,16 +393,38 @@ def run_status(status: dict, contacts: dict) -> dict[str, Any]:
     return min(candidates, key=lambda c: c["time_s"])
 
 
+def status_detail(m: dict) -> str:
+    """Where and when a run went wrong, from its metrics: 'agent 1, iteration 72, ...'."""
+    parts = []
+    if "kind" in m:
+        parts.append(m["kind"].replace("_", "-"))
+    if "involved" in m and len(m["involved"]) > 1:
+        parts.append("agents " + " and ".join(str(a) for a in m["involved"]))
+    elif "agent" in m:
+        parts.append(f"agent {m['agent']}")
+    if "iteration" in m:
+        parts.append(f"iteration {m['iteration']}")
+    if "iterations_completed" in m and m["status"] == "interrupted":
+        parts.append(f"after {m['iterations_completed']} of {m['iterations']} iterations")
+    if "time_s" in m:
+        parts.append(f"t = {m['time_s']:g} s")
+    if m.get("position") is not None:
+        parts.append("at ({:.2f}, {:.2f}, {:.2f}) m".format(*m["position"]))
+    return ", ".join(parts)
+
+
 def communication_metrics(scenario: Scenario, traj: dict[str, np.ndarray]) -> dict[str, Any]:
     """Links that carried messages, and joint connectivity over the horizon."""
     joint = traj["jointly_connected"]
+    horizon = scenario.faults.connectivity_horizon
     bad = np.flatnonzero(~joint)
     in_range = int(traj["links"].sum())
+    judged = joint.size >= horizon  # a run shorter than the horizon is not judged
     return {
         "link_drop_probability": scenario.faults.link_drop_probability,
         "delivered_link_share": float(traj["links_up"].sum() / in_range) if in_range else None,
-        "horizon_iterations": scenario.faults.connectivity_horizon,
-        "jointly_connected": bool(bad.size == 0),
+        "horizon_iterations": horizon,
+        "jointly_connected": bool(bad.size == 0) if judged else None,
         "not_jointly_connected_iterations": int(bad.size),
         "first_not_jointly_connected_iteration": int(bad[0]) if bad.size else None,
     }
@@ -393,14 +435,20 @@ def warnings(scenario: Scenario, model: str, communication: dict) -> list[str]:
     faults that the model does not represent."""
     out = []
     c = communication
-    if not c["jointly_connected"]:
+    f = scenario.faults
+    lossy = f.link_drop_probability > 0 or bool(f.blackout)
+    if c["jointly_connected"] is None and lossy:
+        out.append(
+            f"the run is shorter than faults.connectivity_horizon ({c['horizon_iterations']} "
+            "iterations): joint connectivity under link loss was not judged"
+        )
+    if c["jointly_connected"] is False:
         out.append(
             f"the union of the communication graphs over {c['horizon_iterations']} iterations "
             f"was disconnected at {c['not_jointly_connected_iterations']} iterations, from "
             f"iteration {c['first_not_jointly_connected_iteration']}: consensus is not "
             "guaranteed there (faults.connectivity_horizon)"
         )
-    f = scenario.faults
     if model == "ideal":
         ignored = [
             name

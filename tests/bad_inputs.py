@@ -271,7 +271,7 @@ CASES = [
         "blackout-incomplete",
         "blackout without its length",
         BASE + "[faults.blackout]\nstart = 4\n",
-        ("faults.blackout.length", "missing"),
+        ("faults.blackout[0].length", "missing"),
     ),
     scenario(
         "motor-agent",
@@ -283,7 +283,7 @@ CASES = [
         "motor-factor",
         "motor factor above 1",
         BASE + "[faults.motor_degradation]\nagent = 1\nmotor = 0\nfactor = 1.5\n",
-        ("faults.motor_degradation.factor", "<= 1"),
+        ("faults.motor_degradation[0].factor", "<= 1"),
     ),
     scenario(
         "wind-shape",
@@ -296,6 +296,18 @@ CASES = [
         "unknown key in a nested table",
         BASE + "[faults.wind]\ngusts = 0.01\n",
         ("faults.wind.gusts", "did you mean 'gust_std'"),
+    ),
+    scenario(
+        "absurd-wind",
+        "absurd wind",
+        BASE + "[faults.wind]\nforce = [1e12, 0, 0]\n",
+        ("faults.wind.force", "within +-1000"),
+    ),
+    Case(
+        "set-nested-typo",
+        "--set of a nested table that does not exist",
+        ("run", "formation-square", "--set", "faults.wnd.gust_std=0.01"),
+        ("faults.wnd", "did you mean 'wind'"),
     ),
     scenario(
         "negative-delay",

@@ -163,7 +163,7 @@ def test_report_lists_every_run_and_figure():
         "deviation_from_ideal": {},
         "commands": {"ideal": "swarm-mj run s"},
         "figures": {"trajectories": "trajectories.png"},
-        "resolved_scenario": {"planner": {"max_speed": 1.5}},
+        "resolved_scenario": {"planner": {"max_speed": 1.5, "step": 0.7}},
     }
     text = report_markdown(data)
     assert "| goal reached | yes |" in text and "![trajectories](trajectories.png)" in text

@@ -42,10 +42,12 @@ def test_joint_connectivity_is_over_the_horizon():
 
 def test_the_sensor_delays_by_whole_samples_and_adds_the_noise_asked_for():
     truth = np.arange(20.0)[:, None, None] * np.ones((1, 2, 3))
-    sensor = Sensor(truth[0], None, position_noise=0.0, velocity_noise=0.0, delay=3, rng=None)
-    read = np.stack([sensor.read(x)[0] for x in truth])
-    np.testing.assert_array_equal(read[3:], truth[:-3])
-    np.testing.assert_array_equal(read[:3], np.zeros((3, 2, 3)))  # the initial state, held
+    sensor = Sensor(truth[0], -truth[0], position_noise=0.0, velocity_noise=0.0, delay=3, rng=None)
+    read = [sensor.read(x, -x) for x in truth]
+    positions, velocities = (np.stack([r[i] for r in read]) for i in (0, 1))
+    np.testing.assert_array_equal(positions[3:], truth[:-3])
+    np.testing.assert_array_equal(velocities[3:], -truth[:-3])
+    np.testing.assert_array_equal(positions[:3], np.zeros((3, 2, 3)))  # the initial state, held
     noisy = Sensor(
         np.zeros((50, 3)),
         np.zeros((50, 3)),
@@ -175,6 +177,19 @@ def test_a_blackout_longer_than_the_horizon_is_reported():
     assert long["convergence_iteration"] is not None and long["convergence_iteration"] > 35
 
 
+def test_a_run_shorter_than_the_horizon_is_not_judged_and_says_so():
+    m = swarm_mj.simulate(
+        "formation-square",
+        overrides={
+            "iterations": 30,
+            "faults.connectivity_horizon": 50,
+            "faults.blackout": {"start": 0, "length": 30},
+        },
+    ).metrics
+    assert m["communication"]["jointly_connected"] is None
+    assert "not judged" in m["warnings"][0]
+
+
 @pytest.mark.parametrize(("scenario", "loss"), [("tracking-sinusoidal", 150), ("corridor", 120)])
 def test_the_swarm_survives_its_leader_mid_mission_physical(scenario, loss):
     r = swarm_mj.simulate(
@@ -263,7 +278,10 @@ def test_a_crash_is_reported_with_its_time_and_place(tmp_path, model):
     assert 4.6 < m["position"][0] < 5.0 and 5.0 < m["time_s"] < 9.0
     first = m["collisions"]["events"][0]
     assert first["time_s"] == m["time_s"] and first["agents"] == [m["agent"]]
-    assert m["iteration"] == int(m["time_s"] / 0.1 + 1e-9)
+    # The ideal model samples x(k) (iteration k); the physical model's contact at
+    # physics step s belongs to the iteration that step is part of.
+    step = round(m["time_s"] / 0.002)
+    assert m["iteration"] == (round(m["time_s"] / 0.1) if model == "ideal" else (step - 1) // 50)
 
 
 @pytest.mark.parametrize("controller", _slow_but_first(["lqr", "pid"]))

@@ -109,6 +109,8 @@ def test_a_diverging_run_stops_and_says_so(monkeypatch):
     m, t = r.metrics, r.trajectory
     # 300 good commands are 6 planner periods of 50 steps: iteration 6 goes bad.
     assert m["status"] == "diverged" and m["iteration"] == 6 and 0 <= m["agent"] < 4
+    # The command went bad at step 301 (0.602 s); MuJoCo flags the state it leads to.
+    assert m["iterations_completed"] == 6 and 0.602 <= m["time_s"] <= 0.606
     assert np.isfinite(m["formation_error_final"])
     # Stopped at the bad step: MuJoCo's reset of the state is not recorded, and
     # the record holds the last good positions.
@@ -172,7 +174,7 @@ def test_a_flipped_or_runaway_vehicle_is_caught_at_the_step():
     state = _FakeState(3)
     state.qvel[12:15] = [0.0, 0.0, -80.0]  # vehicle 2 at 80 m/s: finite, but no quadrotor
     f = _failure(state, 3)
-    assert f["status"] == "diverged" and f["agent"] == 2 and f["iteration"] == 5
+    assert f["status"] == "runaway" and f["agent"] == 2 and f["iteration"] == 5
 
 
 class _FakeContacts:
@@ -206,6 +208,28 @@ def test_a_flickering_contact_counts_once():
         counter.update(_FakeContacts([]), step)
     counter.update(_FakeContacts([(0, 1), (1, 2)]), 260)
     assert counter.counts["ground"] == 2 and counter.counts["agent_agent"] == 1
+
+
+def test_a_lost_vehicle_hitting_a_live_one_is_a_collision():
+    from swarm_mj.physical import _ContactCounter
+
+    scene = type(
+        "S",
+        (),
+        {
+            "geom_agent": np.array([-1, 0, 1, 2]),  # the floor, then three vehicles
+            "model": type("M", (), {"ngeom": 4}),
+            "obstacle_geoms": np.array([], int),
+            "floor_geom": 0,
+        },
+    )
+    counter = _ContactCounter(scene, 0.002, 50)
+    live = np.array([False, True, True])  # vehicle 0 is lost (falling)
+    counter.update(_FakeContacts([(1, 2)]), 120, live)  # it hits vehicle 1
+    counter.update(_FakeContacts([(1, 2), (0, 1)]), 121, live)  # and the floor
+    assert counter.counts["agent_agent"] == 1 and counter.counts["lost_vehicle"] == 1
+    (event,) = counter.events
+    assert event["agents"] == [0, 1] and event["iteration"] == 2  # step 120 of 50 per iteration
 
 
 def test_a_tracking_leader_flies_its_path_whatever_its_lag():

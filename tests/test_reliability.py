@@ -97,6 +97,30 @@ def test_an_interrupted_run_keeps_its_partial_trajectory(monkeypatch, model):
         assert t["state_time_s"][-1] <= 2.5 + 1e-9 and len(t["states"]) == 125
 
 
+def test_an_interrupt_between_physics_steps_keeps_the_completed_iterations(monkeypatch):
+    import mujoco
+
+    real, calls = mujoco.mj_step, [0]
+
+    def step(model, data, *args):
+        calls[0] += 1
+        if calls[0] == 25 * 50 + 20:  # 20 physics steps into iteration 25
+            raise KeyboardInterrupt
+        real(model, data, *args)
+
+    monkeypatch.setattr(mujoco, "mj_step", step)
+    with pytest.raises(Interrupted) as info:
+        swarm_mj.simulate("tracking-sinusoidal", model="physical")
+    m, t = info.value.result.metrics, info.value.result.trajectory
+    assert m["iterations_completed"] == 25 and t["positions"].shape[0] == 26
+    assert t["state_time_s"][-1] == pytest.approx(2.5) and len(t["states"]) == 125
+    monkeypatch.setattr(mujoco, "mj_step", real)
+    whole = swarm_mj.simulate("tracking-sinusoidal", model="physical", overrides={"iterations": 25})
+    # Scored on the 25 iterations alone: as a run of 25 iterations is.
+    for key in ("tracking_rmse", "far_from_reference_share", "collisions", "formation_error"):
+        assert m[key] == whole.metrics[key], key
+
+
 def test_an_interrupt_before_the_first_iteration_keeps_nothing(monkeypatch):
     _interrupt_at(monkeypatch, 0)
     with pytest.raises(Interrupted) as info:

@@ -156,7 +156,10 @@ def test_unknown_scenario_suggests_a_builtin():
         ("swarm.agnets=5", ["swarm.agnets", "did you mean 'agents'"]),
         ("swarn.agents=5", ["swarn", "did you mean 'swarm'"]),
         ("swarm.agents=0", ["swarm.agents", ">= 2"]),
-        ("a.b.c=1", ["expected KEY, TABLE.KEY or TABLE.KEY.SUBKEY"]),
+        ("a.b.c=1", ["a", "unknown table"]),
+        ("faults.wnd.gust_std=1", ["faults.wnd", "did you mean 'wind'"]),
+        ("swarm.agents.x=1", ["swarm.agents", "not a table"]),
+        ("a.b.c.d=1", ["expected KEY, TABLE.KEY or TABLE.KEY.SUBKEY"]),
     ],
 )
 def test_bad_overrides(override, words):
