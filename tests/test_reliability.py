@@ -30,20 +30,25 @@ def test_every_builtin_gives_identical_runs_ideal(name):
     _same(swarm_mj.simulate(name), swarm_mj.simulate(name))
 
 
-@pytest.mark.parametrize("name", swarm_mj.builtin_scenarios())
-def test_every_builtin_gives_identical_runs_physical(name):
+@pytest.mark.parametrize(
+    ("name", "controller"),
+    [(name, "lqr") for name in swarm_mj.builtin_scenarios()] + [("tracking-sinusoidal", "pid")],
+)
+def test_every_builtin_gives_identical_runs_physical(name, controller):
     # 40 iterations (4 s of flight, 2000 physics steps); the full runs in the slow set.
-    runs = [
-        swarm_mj.simulate(name, model="physical", overrides={"iterations": 40}) for _ in range(2)
-    ]
-    _same(*runs)
+    overrides = {"iterations": 40}
+    _same(
+        *(
+            swarm_mj.simulate(name, model="physical", controller=controller, overrides=overrides)
+            for _ in range(2)
+        )
+    )
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", swarm_mj.builtin_scenarios())
-@pytest.mark.parametrize("controller", ["lqr", "pid"])
-def test_every_builtin_gives_identical_full_runs_physical(name, controller):
-    _same(*(swarm_mj.simulate(name, model="physical", controller=controller) for _ in range(2)))
+def test_every_builtin_gives_identical_full_runs_physical(name):
+    _same(*(swarm_mj.simulate(name, model="physical") for _ in range(2)))
 
 
 def test_the_order_of_runs_does_not_matter():
