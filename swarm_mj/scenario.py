@@ -150,10 +150,6 @@ class FaultSpec:
     wind: WindSpec = WindSpec()  # physical model
     motor_degradation: tuple[MotorDegradation, ...] = ()  # physical model
 
-    @property
-    def any(self) -> bool:
-        return self != FaultSpec(connectivity_horizon=self.connectivity_horizon)
-
 
 @dataclass(frozen=True)
 class Scenario:
