@@ -338,3 +338,22 @@ def test_faults_are_reproducible_and_independent():
     assert not np.array_equal(c.trajectory["positions"], d.trajectory["positions"])
     assert np.all(c.trajectory["links"] == 6) and np.all(d.trajectory["links"] == 6)
     np.testing.assert_array_equal(c.trajectory["links_up"], d.trajectory["links_up"])
+
+
+def test_a_scenario_with_faults_round_trips_through_its_resolved_form():
+    from swarm_mj.scenario import from_dict, load_scenario
+
+    s = load_scenario(
+        "corridor",
+        [
+            "faults.link_drop_probability=0.3",
+            "faults.blackout=[{start = 5, length = 20}, {start = 100, length = 3}]",
+            "faults.wind.force=[0.03, 0.0, 0.0]",
+            "faults.wind.gust_std=0.01",
+            "faults.motor_degradation={agent = 1, motor = 2, factor = 0.7}",
+            "faults.measurement_delay=0.02",
+        ],
+    )
+    assert len(s.faults.blackout) == 2 and s.faults.motor_degradation[0].factor == 0.7
+    raw = {k: v for k, v in s.to_dict().items() if k != "source"}
+    assert from_dict(raw, source=s.source) == s
