@@ -7,6 +7,7 @@
     swarm-mj compare SCENARIO [--controller lqr|pid|both] [--seed N]
                  [--set KEY=VALUE ...] [--out DIR] [--video]
     swarm-mj render RUN_DIR [--out FILE.mp4] [video options]
+    swarm-mj bench [--agents 4,16,64,256] [--seconds S] [--repeats R] [--json]
 
 Video options (run, compare, render): --camera chase|overview|both, --size WxH,
 --fps N, --speed X (simulated seconds per second of video).
@@ -121,7 +122,44 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--force", action="store_true", help="replace an existing --out folder")
     cmp.add_argument("--json", action="store_true", help="print comparison.json on stdout")
     add_video_arguments(cmp, "render a video of every run (default: no video)")
+
+    bench = sub.add_parser(
+        "bench", help="time the physical closed loop against bare MuJoCo, and the planner"
+    )
+    bench.add_argument(
+        "--agents",
+        type=agent_counts,
+        default=[4, 16, 64, 256],
+        help="comma-separated swarm sizes (default: 4,16,64,256)",
+    )
+    bench.add_argument(
+        "--seconds",
+        type=bounded(float, 0.1, 600),
+        default=1.0,
+        help="simulated seconds per timed run (default: 1)",
+    )
+    bench.add_argument(
+        "--repeats", type=bounded(int, 1, 50), default=3, help="timed runs per size (median)"
+    )
+    bench.add_argument(
+        "--planner-agents",
+        type=agent_counts,
+        default=[4, 16, 64, 256, 1024],
+        help="swarm sizes for the planner alone (default: 4,16,64,256,1024)",
+    )
+    bench.add_argument("--controller", choices=CONTROLLERS, default="lqr", help="default: lqr")
+    bench.add_argument("--json", action="store_true", help="print the numbers as JSON")
     return parser
+
+
+def agent_counts(text: str) -> list[int]:
+    try:
+        counts = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected sizes like 4,16,64, got {text!r}") from None
+    if not counts or min(counts) < 2 or max(counts) > 2048:
+        raise argparse.ArgumentTypeError(f"expected sizes from 2 to 2048, got {text!r}")
+    return counts
 
 
 def video_size(text: str) -> tuple[int, int]:
@@ -371,6 +409,36 @@ def _compare(args) -> int:
     return 0
 
 
+def _bench(args) -> int:
+    from swarm_mj import bench
+
+    info = bench.machine()
+    rows = []
+    for n in args.agents:
+        print(f"bench: {n} agents ...", file=sys.stderr, flush=True)
+        rows += bench.run([n], args.seconds, args.repeats, args.controller)
+    print("bench: planner alone ...", file=sys.stderr, flush=True)
+    planner = bench.planner_rows(tuple(args.planner_agents), repeats=args.repeats)
+    if args.json:
+        out = {
+            "machine": info,
+            "controller": args.controller,
+            "seconds": args.seconds,
+            "repeats": args.repeats,
+            "rows": [r.to_json() for r in rows],
+            "planner_ms_per_iteration": planner,
+        }
+        print(json.dumps(out, indent=1))
+        return 0
+    print(
+        f"{info['cpu']}, {info['cores']} cores; Python {info['python']}, numpy {info['numpy']}, "
+        f"MuJoCo {info['mujoco']}; {args.controller}, {args.seconds:g} s simulated per run, "
+        f"median of {args.repeats}"
+    )
+    print(bench.table(rows, planner))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     commands = {
@@ -379,6 +447,7 @@ def main(argv: list[str] | None = None) -> int:
         "compare": _compare,
         "run": _run,
         "render": _render_saved,
+        "bench": _bench,
     }
     return guarded(commands[args.command], args)
 

@@ -84,10 +84,14 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
 
     `streams`: the run's random generators (`swarm_mj.simulate.random_streams`).
     """
+    import time
+
     import mujoco
 
     from swarm_mj.scene import build_swarm_scene
     from swarm_mj.simulate import STREAM_LEADER, STREAM_LINKS, STREAM_NOISE, STREAM_WIND
+
+    t_setup = time.perf_counter()
 
     if controller not in CONTROLLERS:
         raise ScenarioError(f"controller: {controller!r} is not one of {', '.join(CONTROLLERS)}")
@@ -168,6 +172,9 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
     sq_err, samples, far = 0.0, 0, 0
     done = 0
     saved = (sq_err, samples, far, contacts.checkpoint(), status)
+    # Composing and compiling the scene and designing the controller are set-up,
+    # not the loop (at N = 64 they take longer than 2 s of flight).
+    setup_s = time.perf_counter() - t_setup
 
     try:
         for k in range(k_total):
@@ -261,6 +268,7 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
         "far_from_reference_share": far / max(samples, 1),
         "controller": controller,
         "physics_dt_s": dt,
+        "physical_setup_time_s": setup_s,
     }
     if faults.measurement_delay:
         extra["measurement_delay_steps"] = delay

@@ -191,6 +191,9 @@ def simulate(
             bar.close()
     trajectory, planner, status, contacts, extra = flight
     wall_s = time.perf_counter() - t_loop
+    scene_s = extra.pop("physical_setup_time_s", 0.0)  # scene and controller, before the loop
+    setup_s += scene_s
+    wall_s -= scene_s
     if status["status"] == "interrupted" and status["iterations_completed"] == 0:
         raise Interrupted(None)
     metrics = score(scenario, model, planner, trajectory, radius, contacts, status)

@@ -377,6 +377,12 @@ CASES = [
     ),
     Case("unknown-command", "unknown command", ("fly", "formation-square"), ("invalid choice",)),
     Case(
+        "bench-agents",
+        "bad --agents",
+        ("bench", "--agents", "1,4"),
+        ("--agents", "from 2 to 2048"),
+    ),
+    Case(
         "render-not-a-run",
         "render of a folder that is not a run",
         ("render", "empty"),

@@ -1,0 +1,201 @@
+"""`swarm-mj bench`: how fast the physical model runs, against bare MuJoCo.
+
+For each swarm size N, on the same compiled swarm scene and physics step:
+  (a) bare MuJoCo: `mj_step` with a constant hover force on every vehicle
+      through `xfrc_applied`, no controller;
+  (b) the full closed loop of `swarm_mj.physical`: planner at its rate,
+      reference generator, controller, mixer, motor lag, contacts on, the
+      swarm hovering in a grid formation;
+  (c) the planning layer alone: one `Planner.step` for N agents.
+Each is timed `repeats` times after a warm-up, and the median is reported.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from swarm_mj.paths import vehicle_path
+from swarm_mj.scenario import Scenario, load_scenario
+
+SPACING = 1.0  # m between hovering vehicles: twice the safety distance
+ALTITUDE = 1.5  # m
+PLANNER_SIZES = (4, 16, 64, 256, 1024)
+
+
+@dataclass(frozen=True)
+class Row:
+    agents: int
+    physics_dt_s: float
+    bare_steps_per_s: float
+    loop_steps_per_s: float
+    planner_ms_per_iteration: float | None
+
+    @property
+    def bare_rtf(self) -> float:
+        return self.bare_steps_per_s * self.physics_dt_s
+
+    @property
+    def loop_rtf(self) -> float:
+        return self.loop_steps_per_s * self.physics_dt_s
+
+    @property
+    def loop_over_bare(self) -> float:
+        return self.bare_steps_per_s / self.loop_steps_per_s
+
+    def to_json(self) -> dict:
+        return {
+            **asdict(self),
+            "bare_rtf": self.bare_rtf,
+            "loop_rtf": self.loop_rtf,
+            "bare_us_per_step": 1e6 / self.bare_steps_per_s,
+            "loop_us_per_step": 1e6 / self.loop_steps_per_s,
+            "loop_over_bare": self.loop_over_bare,
+        }
+
+
+def hover_scenario(agents: int, seconds: float, vehicle: str = "crazyflie") -> Scenario:
+    """A swarm of `agents` hovering in a grid formation, started in it."""
+    cols = int(np.ceil(np.sqrt(agents)))
+    idx = np.arange(agents)
+    start = np.column_stack(
+        [(idx % cols) * SPACING, (idx // cols) * SPACING, np.full(agents, ALTITUDE)]
+    )
+    return load_scenario(
+        "formation-square",
+        {
+            "name": f"bench-{agents}",
+            "iterations": max(1, round(seconds / 0.1)),
+            "swarm.agents": agents,
+            "swarm.formation": "grid",
+            "swarm.columns": cols,
+            "swarm.spacing": SPACING,
+            "swarm.comm_range": 1.5 * SPACING,
+            "swarm.start": start.tolist(),
+            "swarm.vehicle": vehicle,
+            "leader.switch_every": 0,
+        },
+    )
+
+
+def bare_steps_per_second(scenario: Scenario, seconds: float) -> float:
+    """Physics steps per wall second of the swarm scene with constant hover forces."""
+    import mujoco
+
+    from controllers.vehicle import load_vehicle
+    from swarm_mj.scene import build_swarm_scene
+
+    path = vehicle_path(scenario.swarm.vehicle)
+    params = load_vehicle(path)
+    scene = build_swarm_scene(path, np.asarray(scenario.swarm.start), scenario.obstacles)
+    data = mujoco.MjData(scene.model)
+    data.xfrc_applied[scene.body_ids, 2] = params.hover_thrust
+    steps = max(1, round(seconds / scene.model.opt.timestep))
+    start = time.perf_counter()
+    for _ in range(steps):
+        mujoco.mj_step(scene.model, data)
+    return steps / (time.perf_counter() - start)
+
+
+def loop_steps_per_second(scenario: Scenario, controller: str = "lqr") -> tuple[float, float]:
+    """(physics steps per wall second of the closed loop, physics step s)."""
+    from swarm_mj.simulate import simulate
+
+    result = simulate(scenario, "physical", controller=controller)
+    m = result.metrics
+    steps = m["iterations_completed"] * round(scenario.planner.dt / m["physics_dt_s"])
+    return steps / m["wall_time_s"], m["physics_dt_s"]
+
+
+def planner_ms_per_iteration(agents: int, iterations: int = 20) -> float:
+    """Wall time of one planner iteration for `agents` hovering agents (ms)."""
+    from swarm_mj.planning.planner import Planner
+
+    scenario = hover_scenario(agents, iterations * 0.1)
+    x = np.asarray(scenario.swarm.start, float)
+    planner = Planner(scenario, x, np.random.default_rng(0), np.random.default_rng(1))
+    planner.step(x)  # warm-up
+    start = time.perf_counter()
+    for _ in range(iterations):
+        x = planner.step(x).positions
+    return 1e3 * (time.perf_counter() - start) / iterations
+
+
+def run(
+    agents: list[int], seconds: float = 1.0, repeats: int = 3, controller: str = "lqr"
+) -> list[Row]:
+    """The benchmark rows, one per swarm size (medians of `repeats`)."""
+    rows = []
+    for n in agents:
+        scenario = hover_scenario(n, seconds)
+        warm = hover_scenario(n, 0.2)
+        bare_steps_per_second(warm, 0.2)
+        loop_steps_per_second(warm, controller)
+        bare = statistics.median(bare_steps_per_second(scenario, seconds) for _ in range(repeats))
+        loops = [loop_steps_per_second(scenario, controller) for _ in range(repeats)]
+        rows.append(
+            Row(
+                agents=n,
+                physics_dt_s=loops[0][1],
+                bare_steps_per_s=bare,
+                loop_steps_per_s=statistics.median(r[0] for r in loops),
+                planner_ms_per_iteration=statistics.median(
+                    planner_ms_per_iteration(n) for _ in range(repeats)
+                ),
+            )
+        )
+    return rows
+
+
+def planner_rows(sizes: tuple[int, ...] = PLANNER_SIZES, repeats: int = 3) -> dict[int, float]:
+    """Planner-only timing (ms per iteration) for sizes beyond the physics runs."""
+    return {
+        n: statistics.median(planner_ms_per_iteration(n) for _ in range(repeats)) for n in sizes
+    }
+
+
+def machine() -> dict[str, str | int]:
+    """What the numbers were measured on."""
+    import mujoco
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            names = [line.split(":", 1)[1].strip() for line in f if line.startswith("model name")]
+        cpu = names[0] if names else cpu
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": len(os.sched_getaffinity(0))
+        if hasattr(os, "sched_getaffinity")
+        else os.cpu_count(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "mujoco": mujoco.__version__,
+        "system": f"{platform.system()} {platform.release()}",
+    }
+
+
+def table(rows: list[Row], planner: dict[int, float]) -> str:
+    lines = [
+        "| N | bare MuJoCo steps/s | RTF | us/step | closed loop steps/s | RTF | us/step "
+        "| loop / bare | planner ms/iteration |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r.agents} | {r.bare_steps_per_s:,.0f} | {r.bare_rtf:.1f} "
+            f"| {1e6 / r.bare_steps_per_s:.1f} | {r.loop_steps_per_s:,.0f} | {r.loop_rtf:.1f} "
+            f"| {1e6 / r.loop_steps_per_s:.1f} | {r.loop_over_bare:.2f} "
+            f"| {r.planner_ms_per_iteration:.3f} |"
+        )
+    for n, ms in planner.items():
+        if n not in {r.agents for r in rows}:
+            lines.append(f"| {n} | - | - | - | - | - | - | - | {ms:.3f} |")
+    return "\n".join(lines)
