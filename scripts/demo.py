@@ -31,7 +31,9 @@ import convergence_study  # noqa: E402
 
 import swarm_mj  # noqa: E402
 from swarm_mj import experiments  # noqa: E402
+from swarm_mj.compare import cell  # noqa: E402
 from swarm_mj.output import staged_folder  # noqa: E402
+from swarm_mj.physical import FAR_FROM_REFERENCE  # noqa: E402
 from swarm_mj.plots import plot_error_spread, plot_formation_error, plot_trajectories  # noqa: E402
 from swarm_mj.render import VideoOptions  # noqa: E402
 
@@ -156,7 +158,7 @@ def run_paper_experiments(out: Path, args) -> tuple[list[str], dict]:
 
 def deviation_table(deviations: dict) -> list[str]:
     lines = [
-        "| scenario | controller | mean [m] | max [m] | share > 0.15 m | "
+        f"| scenario | controller | mean [m] | max [m] | share > {FAR_FROM_REFERENCE:g} m | "
         "mean, centroids aligned [m] | leader RMSE [m] | final formation error | "
         "collisions | goal | video | figures |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
@@ -164,7 +166,6 @@ def deviation_table(deviations: dict) -> list[str]:
     for scenario, (folder, data) in deviations.items():
         for label, d in data["deviation_from_ideal"].items():
             run = data["runs"][label]
-            err = run["formation_error_final"]
             where = f"{folder}/{scenario}"
             videos = data.get("videos", {}).get(label, [])
             video = ", ".join(f"[{Path(v).name}]({where}/{v})" for v in videos)
@@ -180,8 +181,8 @@ def deviation_table(deviations: dict) -> list[str]:
                 f"| [{scenario}]({folder}/{scenario}/report.md) | {label.split('-')[-1]} | "
                 f"{d['mean_distance']:.3f} | {d['max_distance']:.3f} | {d['far_share']:.1%} | "
                 f"{d['mean_distance_centred']:.3f} | {run['leader_tracking_rmse']:.3f} | "
-                f"{'-' if err is None else f'{err:.4f}'} | {run['collisions']} | "
-                f"{'yes' if run['goal_reached'] else 'no'} | {video or '-'} | "
+                f"{cell(run['formation_error_final'], '.4f')} | {run['collisions']} | "
+                f"{cell(run['goal_reached'], '')} | {video or '-'} | "
                 f"{', '.join(figures)} |"
             )
     return lines

@@ -49,42 +49,27 @@ CASES = [
 
 
 def run_case(case: tuple, controller: str) -> dict:
-    import numpy as np
-
-    from swarm_mj.flightcheck import FORMATION_ITERATIONS, evaluate
-    from swarm_mj.scenario import load_scenario
+    from swarm_mj.flightcheck import evaluate, flown_iterations
     from swarm_mj.simulate import simulate
 
     scenario, label, faults = case
-    formation = load_scenario(scenario).mission.kind == "formation"
     m = simulate(
         scenario,
         model="physical",
         controller=controller,
-        overrides={"iterations": FORMATION_ITERATIONS, **faults} if formation else faults,
+        overrides={**flown_iterations(scenario), **faults},
     ).metrics
-    row = evaluate(m)
-    c = m["collisions"]
     return {
-        **row,
+        **evaluate(m),
         "case": label,
-        "swarm_collisions": c["agent_agent"] + c["agent_obstacle"] + c["ground"],
-        "lost_vehicle_contacts": c["lost_vehicle"],
+        "lost_vehicle_contacts": m["collisions"]["lost_vehicle"],
         "jointly_connected": m["communication"]["jointly_connected"],
-        "formation_error_final": m["formation_error_final"],
-        "median_after_loss": (
-            float(np.median(m["formation_error"][faults["faults.leader_loss_iteration"] + 50 :]))
-            if "faults.leader_loss_iteration" in faults
-            else None
-        ),
     }
 
 
-def _cell(value, fmt: str) -> str:
-    return "-" if value is None else format(value, fmt)
-
-
 def table(rows: list[dict]) -> str:
+    from swarm_mj.compare import cell
+
     lines = [
         "| scenario | fault | controller | status | form. err. late | leader RMSE [m] "
         "| tracking RMSE [m] | > 0.15 m | goal | collisions | lost-vehicle contacts "
@@ -94,11 +79,11 @@ def table(rows: list[dict]) -> str:
     for r in rows:
         lines.append(
             f"| {r['scenario']} | {r['case']} | {r['controller']} | {r['status']} "
-            f"| {_cell(r['formation_error_late'], '.3f')} "
-            f"| {_cell(r['leader_tracking_rmse'], '.3f')} | {r['tracking_rmse']:.3f} "
-            f"| {r['far_from_reference_share']:.1%} | {_cell(r['goal_reached'], '')} "
-            f"| {r['swarm_collisions']} | {r['lost_vehicle_contacts']} "
-            f"| {'yes' if r['jointly_connected'] else 'no'} | {', '.join(r['failed']) or '-'} |"
+            f"| {cell(r['formation_error_late'], '.3f')} "
+            f"| {cell(r['leader_tracking_rmse'], '.3f')} | {r['tracking_rmse']:.3f} "
+            f"| {r['far_from_reference_share']:.1%} | {cell(r['goal_reached'], '')} "
+            f"| {r['contacts']} | {r['lost_vehicle_contacts']} "
+            f"| {cell(r['jointly_connected'], '')} | {', '.join(r['failed']) or '-'} |"
         )
     return "\n".join(lines)
 

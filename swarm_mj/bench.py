@@ -34,7 +34,6 @@ class Row:
     physics_dt_s: float
     bare_steps_per_s: float
     loop_steps_per_s: float
-    planner_ms_per_iteration: float | None
 
     @property
     def bare_rtf(self) -> float:
@@ -129,7 +128,7 @@ def planner_ms_per_iteration(agents: int, iterations: int = 20) -> float:
 def run(
     agents: list[int], seconds: float = 1.0, repeats: int = 3, controller: str = "lqr"
 ) -> list[Row]:
-    """The benchmark rows, one per swarm size (medians of `repeats`)."""
+    """The physics rows, one per swarm size (medians of `repeats`)."""
     rows = []
     for n in agents:
         scenario = hover_scenario(n, seconds)
@@ -144,16 +143,13 @@ def run(
                 physics_dt_s=loops[0][1],
                 bare_steps_per_s=bare,
                 loop_steps_per_s=statistics.median(r[0] for r in loops),
-                planner_ms_per_iteration=statistics.median(
-                    planner_ms_per_iteration(n) for _ in range(repeats)
-                ),
             )
         )
     return rows
 
 
 def planner_rows(sizes: tuple[int, ...] = PLANNER_SIZES, repeats: int = 3) -> dict[int, float]:
-    """Planner-only timing (ms per iteration) for sizes beyond the physics runs."""
+    """The planner alone: ms per iteration, per swarm size (medians of `repeats`)."""
     return {
         n: statistics.median(planner_ms_per_iteration(n) for _ in range(repeats)) for n in sizes
     }
@@ -183,19 +179,28 @@ def machine() -> dict[str, str | int]:
 
 
 def table(rows: list[Row], planner: dict[int, float]) -> str:
+    """One markdown row per swarm size of either measurement."""
     lines = [
         "| N | bare MuJoCo steps/s | RTF | us/step | closed loop steps/s | RTF | us/step "
         "| loop / bare | planner ms/iteration |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in rows:
-        lines.append(
-            f"| {r.agents} | {r.bare_steps_per_s:,.0f} | {r.bare_rtf:.1f} "
-            f"| {1e6 / r.bare_steps_per_s:.1f} | {r.loop_steps_per_s:,.0f} | {r.loop_rtf:.1f} "
-            f"| {1e6 / r.loop_steps_per_s:.1f} | {r.loop_over_bare:.2f} "
-            f"| {r.planner_ms_per_iteration:.3f} |"
+    physics = {r.agents: r for r in rows}
+    for n in sorted({*physics, *planner}):
+        r = physics.get(n)
+        cells = (
+            [
+                f"{r.bare_steps_per_s:,.0f}",
+                f"{r.bare_rtf:.1f}",
+                f"{1e6 / r.bare_steps_per_s:.1f}",
+                f"{r.loop_steps_per_s:,.0f}",
+                f"{r.loop_rtf:.1f}",
+                f"{1e6 / r.loop_steps_per_s:.1f}",
+                f"{r.loop_over_bare:.2f}",
+            ]
+            if r
+            else ["-"] * 7
         )
-    for n, ms in planner.items():
-        if n not in {r.agents for r in rows}:
-            lines.append(f"| {n} | - | - | - | - | - | - | - | {ms:.3f} |")
+        ms = f"{planner[n]:.3f}" if n in planner else "-"
+        lines.append(f"| {n} | " + " | ".join(cells) + f" | {ms} |")
     return "\n".join(lines)

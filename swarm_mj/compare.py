@@ -253,7 +253,7 @@ ROWS = (
     ("leader tracking RMSE [m]", "leader_tracking_rmse", ".4f"),
     ("hand-over offset of the reference [m]", "reference_offset", ".3f"),
     ("vehicle tracking RMSE [m]", "tracking_rmse", ".4f"),
-    ("samples > 0.15 m from reference", "far_from_reference_share", ".1%"),
+    (f"samples > {FAR_FROM_REFERENCE:g} m from reference", "far_from_reference_share", ".1%"),
     ("goal reached", "goal_reached", ""),
     ("leader goal error [m]", "leader_goal_error", ".3f"),
     ("wall time [s]", "wall_time_s", ".2f"),

@@ -41,15 +41,21 @@ def check(
 ) -> dict:
     """Fly one scenario; returns its numbers and the criteria it failed."""
     start = time.perf_counter()
-    overrides = list(overrides or [])
-    if load_scenario(scenario).mission.kind == "formation":
-        overrides.insert(0, f"iterations={FORMATION_ITERATIONS}")
+    overrides = [f"{k}={v}" for k, v in flown_iterations(scenario).items()] + list(overrides or [])
     m = simulate(
         scenario, model="physical", controller=controller, seed=seed, overrides=overrides
     ).metrics
     row = evaluate(m)
     row["wall_s"] = round(time.perf_counter() - start, 1)
     return row
+
+
+def flown_iterations(scenario: str) -> dict[str, int]:
+    """The override `check` flies a scenario with: formation missions for
+    FORMATION_ITERATIONS, the others for their file's own length ({})."""
+    if load_scenario(scenario).mission.kind == "formation":
+        return {"iterations": FORMATION_ITERATIONS}
+    return {}
 
 
 def evaluate(m: dict) -> dict:

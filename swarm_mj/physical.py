@@ -69,14 +69,22 @@ def physical_scenario(scenario: Scenario) -> Scenario:
 
 
 def check_vehicle(scenario: Scenario) -> None:
-    """Refuse a vehicle MJCF the controllers cannot fly (see controllers/vehicle.py)."""
+    """Refuse a vehicle MJCF the controllers cannot fly (see controllers/vehicle.py),
+    and a degraded motor the vehicle does not have."""
     import mujoco
 
     path = vehicle_path(scenario.swarm.vehicle)
     try:
-        vehicle_params(mujoco.MjModel.from_xml_path(str(path)))
+        params = vehicle_params(mujoco.MjModel.from_xml_path(str(path)))
     except VehicleError as exc:
         raise ScenarioError(f"{scenario.source}: swarm.vehicle: {path}: {exc}") from None
+    rotors = params.rotor_names
+    for i, d in enumerate(scenario.faults.motor_degradation):
+        if d.motor >= len(rotors):
+            raise ScenarioError(
+                f"{scenario.source}: faults.motor_degradation[{i}].motor: must be < "
+                f"{len(rotors)} (the vehicle's rotors: {', '.join(rotors)}), got {d.motor}"
+            )
 
 
 def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, progress=None):

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from swarm_mj.paths import vehicle_path
+from swarm_mj.planning.formations import desired_distances
 from swarm_mj.planning.topology import adjacency
 from swarm_mj.scenario import Scenario, ScenarioError
 
@@ -176,7 +177,7 @@ def render_video(
     # planned for (a vehicle lost at k is already out of it).
     frame_active = active[np.minimum(iters + 1, len(active) - 1)]
     camera = _Camera(options.camera, poses[:, :, :3], frame_active)
-    caption = _Caption(options.width, options.height)
+    caption = _Caption(options.height)
     name = f"{scenario.name} {label}".strip()
     pace = "" if options.speed == 1 else f" ({options.speed:g}x)"
 
@@ -278,7 +279,7 @@ def _shape_edges(slots: np.ndarray, spacing: float, formation: str):
     """Pairs of neighbouring slots (one spacing apart): the outline of the pattern."""
     if formation == "none" or len(slots) < 2:
         return None
-    d = np.linalg.norm(slots[:, None] - slots[None], axis=2)
+    d = desired_distances(slots)
     iu, ju = np.nonzero(np.triu(np.isclose(d, spacing, rtol=1e-3), k=1))
     if iu.size == 0:  # explicit offsets without a common spacing: join each to its nearest
         near = np.where(np.eye(len(slots), dtype=bool), np.inf, d).argmin(axis=1)
@@ -389,7 +390,7 @@ class _Camera:
 class _Caption:
     """A line of text in a dark band at the top of each frame (Pillow's font)."""
 
-    def __init__(self, width: int, height: int):
+    def __init__(self, height: int):
         from PIL import ImageFont
 
         self.size = max(10, height // 36)

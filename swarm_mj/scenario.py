@@ -828,9 +828,6 @@ def _check_formation_graph(s: Scenario, label: str) -> None:
         )
 
 
-ROTORS = 4  # rotors per vehicle (controllers/vehicle.py's conventions)
-
-
 def _check_faults(s: Scenario, label: str) -> None:
     f = s.faults
     loss = f.leader_loss_iteration
@@ -852,8 +849,6 @@ def _check_faults(s: Scenario, label: str) -> None:
         where = f"faults.motor_degradation[{i}]"
         if d.agent >= s.agents:
             _fail(label, f"{where}.agent", f"must be < swarm.agents ({s.agents}), got {d.agent}")
-        if d.motor >= ROTORS:
-            _fail(label, f"{where}.motor", f"must be < {ROTORS} (rotors 0-3), got {d.motor}")
         if (d.agent, d.motor) in seen:
             _fail(label, where, f"agent {d.agent} motor {d.motor} is degraded twice")
         seen.add((d.agent, d.motor))

@@ -198,14 +198,7 @@ def simulate(
         raise Interrupted(None)
     metrics = score(scenario, model, planner, trajectory, radius, contacts, status)
     metrics.update(extra)
-    delay = scenario.faults.measurement_delay
-    if model == "physical" and delay and abs(extra["measurement_delay_s"] - delay) > 1e-12:
-        metrics["warnings"].append(
-            f"faults.measurement_delay: {delay:g} s was applied as "
-            f"{extra['measurement_delay_steps']} physics steps ({extra['measurement_delay_s']:g} s)"
-        )
-    for name, count in extra.get("mujoco_warnings", {}).items():
-        metrics["warnings"].append(f"MuJoCo warned {count} times: {name}")
+    metrics["warnings"] = run_warnings(scenario, model, metrics)
     metrics.update(setup_time_s=setup_s, wall_time_s=wall_s)
     result = Result(scenario=scenario, model=model, metrics=metrics, trajectory=trajectory)
     if status["status"] == "interrupted":
@@ -314,7 +307,6 @@ def score(
     if contacts is None:
         contacts = m.collisions(pos, active, radius, obst, scenario.planner.dt)
     outcome = run_status(status, contacts)
-    communication = communication_metrics(scenario, traj)
 
     return {
         "scenario": scenario.name,
@@ -324,7 +316,7 @@ def score(
         "method": scenario.planner.method,
         "mission": ms.kind,
         **outcome,
-        "warnings": warnings(scenario, model, communication),
+        "warnings": [],  # run_warnings, once the model's own metrics are in
         "iterations": scenario.iterations,
         "iterations_completed": done,
         "formation_error": None if error is None else error.tolist(),
@@ -334,7 +326,7 @@ def score(
         "min_obstacle_distance": obst_min if np.isfinite(obst_min) else None,
         "min_obstacle_clearance": obst_min - radius if np.isfinite(obst_min) else None,
         "collisions": contacts,
-        "communication": communication,
+        "communication": communication_metrics(scenario, traj),
         "goal_reached": bool(reached),
         "leader_goal_error": leader_err,
         "swarm_spread": spread,
@@ -433,11 +425,11 @@ def communication_metrics(scenario: Scenario, traj: dict[str, np.ndarray]) -> di
     }
 
 
-def warnings(scenario: Scenario, model: str, communication: dict) -> list[str]:
-    """What a reader of the numbers must know: assumptions the run broke, and
-    faults that the model does not represent."""
+def run_warnings(scenario: Scenario, model: str, metrics: dict[str, Any]) -> list[str]:
+    """What a reader of the numbers must know: assumptions the run broke, faults
+    that the model does not represent or rounded, and MuJoCo's own warnings."""
     out = []
-    c = communication
+    c = metrics["communication"]
     f = scenario.faults
     lossy = f.link_drop_probability > 0 or bool(f.blackout)
     if c["jointly_connected"] is None and lossy:
@@ -468,4 +460,12 @@ def warnings(scenario: Scenario, model: str, communication: dict) -> list[str]:
                 f"faults.{', faults.'.join(ignored)}: no effect in the ideal model (an "
                 "integrator has no forces, motors or velocity, and knows where it is)"
             )
+    applied = metrics.get("measurement_delay_s")
+    if applied is not None and abs(applied - f.measurement_delay) > 1e-12:
+        out.append(
+            f"faults.measurement_delay: {f.measurement_delay:g} s was applied as "
+            f"{metrics['measurement_delay_steps']} physics steps ({applied:g} s)"
+        )
+    for name, count in metrics.get("mujoco_warnings", {}).items():
+        out.append(f"MuJoCo warned {count} times: {name}")
     return out

@@ -280,6 +280,13 @@ CASES = [
         ("faults.motor_degradation[0].agent", "< swarm.agents (4)"),
     ),
     scenario(
+        "motor-index",
+        "a motor the vehicle does not have",
+        BASE + "[faults.motor_degradation]\nagent = 1\nmotor = 4\nfactor = 0.5\n",
+        ("faults.motor_degradation[0].motor", "must be < 4", "got 4"),
+        model="physical",
+    ),
+    scenario(
         "motor-factor",
         "motor factor above 1",
         BASE + "[faults.motor_degradation]\nagent = 1\nmotor = 0\nfactor = 1.5\n",

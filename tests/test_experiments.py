@@ -13,7 +13,8 @@ import pytest
 from swarm_mj.experiments import EXPERIMENTS, PAPER_SCENARIOS
 
 ROOT = Path(__file__).resolve().parent.parent
-QUICK = ["--iterations", "12", "--size", "64x48", "--fps", "5", "--workers", "1"]
+SMALL_VIDEO = ["--size", "64x48", "--fps", "5"]
+QUICK = ["--iterations", "12", *SMALL_VIDEO, "--workers", "1"]
 
 
 def _script(name, *args, cwd):
@@ -153,10 +154,7 @@ def test_demo_writes_an_index_that_links_every_file(tmp_path):
         "2",
         "--iterations",
         "8",
-        "--size",
-        "64x48",
-        "--fps",
-        "5",
+        *SMALL_VIDEO,
         cwd=tmp_path,
     )
     assert out.returncode == 0, out.stderr
