@@ -17,14 +17,13 @@ from controllers.estimator import ACCEL_NOISE, KalmanFilter
 from controllers.lqr import design_lqr, integrate_position_error, lqr_commands
 from controllers.mixer import mix
 from controllers.pid import PIDController, design_pid
-from controllers.reference import ReferenceGenerator, acceleration_limit
-from controllers.rows import body_z_up
+from controllers.reference import acceleration_limit
 from controllers.vehicle import VehicleError, vehicle_params
 from swarm_mj.faults import Sensor, Wind
+from swarm_mj.kernels import FLIPPED, OK, UNSTABLE, FlightLoop
 from swarm_mj.paths import vehicle_path
 from swarm_mj.planning.planner import Planner
 from swarm_mj.record import IterationRecord
-from swarm_mj.rotors import RotorForces, quat_to_mat
 from swarm_mj.scenario import Scenario, ScenarioError
 
 # Speed bound (m/s) for physical runs whose scenario sets none: the paper's
@@ -121,17 +120,28 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
     pos_idx = scene.qpos_adr[:, None] + np.arange(3)
     quat_idx = scene.qpos_adr[:, None] + np.arange(3, 7)
     vel_idx = scene.qvel_adr[:, None] + np.arange(3)
-    rate_idx = scene.qvel_adr[:, None] + np.arange(3, 6)
     mujoco.mj_forward(model, data)
 
-    control = make_controller(controller, vehicle, n, dt)
-    params = control.params
-    rotors = RotorForces(params, scene.body_ids, scene.qpos_adr, dt)  # starts at hover
+    params = vehicle_params(vehicle)
+    design = design_lqr(vehicle) if controller == "lqr" else design_pid(params)
+    adr = np.column_stack([scene.qpos_adr, scene.qvel_adr, scene.body_ids])
+    loop = FlightLoop(
+        controller,
+        design,
+        params,
+        data.qpos[pos_idx],
+        adr,
+        dt,
+        scenario.planner.dt,
+        scenario.planner.max_speed,
+        acceleration_limit(params),
+        far=FAR_FROM_REFERENCE,
+        runaway_speed=RUNAWAY_SPEED,
+        runaway_distance=RUNAWAY_DISTANCE,
+    )
     faults = scenario.faults
-    if faults.motor_degradation:
-        rotors.efficiency = np.ones((n, len(params.rotor_names)))
-        for d in faults.motor_degradation:
-            rotors.efficiency[d.agent, d.motor] = d.factor
+    for d in faults.motor_degradation:
+        loop.efficiency[d.agent, d.motor] = d.factor
     wind = Wind(faults.wind, n, dt, streams[STREAM_WIND])
     delay = round(faults.measurement_delay / dt)
     sensor = Sensor(
@@ -151,6 +161,7 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
             position_std=faults.position_noise,
             velocity_std=faults.velocity_noise,
         )
+    sensing = not sensor.clean  # else the compiled step reads the true state itself
     noise_rng = streams[STREAM_NOISE]
     stepped = False  # before the first step, qacc is mj_forward's (no thrust yet)
 
@@ -166,20 +177,20 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
         return estimator.update(accel, position, velocity)
 
     planner = Planner(scenario, x0, streams[STREAM_LEADER], streams[STREAM_LINKS])
-    ref = ReferenceGenerator(
-        x0, scenario.planner.dt, dt, scenario.planner.max_speed, acceleration_limit(params)
-    )
 
     k_total = scenario.iterations
     step = 0
     record_every = max(1, round(1.0 / (RECORD_HZ * dt)))
     record = IterationRecord(k_total, n, scenario.planner.dt, data.qpos[pos_idx])
+    record_idx = np.c_[pos_idx, quat_idx]
     states, state_t, state_err = [], [], []
     contacts = _ContactCounter(scene, dt, steps)
     status = {"status": "ok"}
-    sq_err, samples, far = 0.0, 0, 0
     done = 0
-    saved = (sq_err, samples, far, contacts.checkpoint(), status)
+    saved = (loop.accumulators(), contacts.checkpoint(), status)
+    loop.bind(data.qpos, data.qvel, data.xfrc_applied, data.warning.number)
+    body_ids = scene.body_ids
+    calm = wind.calm
     # Composing and compiling the scene and designing the controller are set-up,
     # not the loop (at N = 64 they take longer than 2 s of flight).
     setup_s = time.perf_counter() - t_setup
@@ -190,51 +201,42 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
                 progress.update(k)
             # Accumulators as they stood before this iteration: an interrupted
             # run is scored on the iterations it completed.
-            saved = (sq_err, samples, far, contacts.checkpoint(), status)
+            saved = (loop.accumulators(), contacts.checkpoint(), status)
             position, velocity = measure()
             out = planner.step(position)
             record.step(k, out)
-            rotors.lost = ~planner.active  # a lost vehicle's motors stop
-            ref.new_waypoint(out.positions)
+            live = planner.active
+            loop.set_live(live)  # a lost vehicle's motors stop
+            loop.new_waypoint(out.positions)
+            if sensing:
+                loop.measured[:, :3], loop.measured[:, 3:] = position, velocity
+            loop.step(False, True, sensing, False)  # score, control, measured, check
             for s in range(steps):
-                if s:
-                    position, velocity = measure()
-                quat = data.qpos[quat_idx]
-                rot = quat_to_mat(quat)  # once per step, for the controller and the rotors
-                cmd = control(
-                    position,
-                    quat,
-                    rot,
-                    velocity,
-                    data.qvel[rate_idx],
-                    rotors.thrust,
-                    ref.position,
-                    ref.velocity,
-                    ref.acceleration,
-                )
-                rotors.apply(data, cmd, rot)
-                if not wind.calm:
-                    data.xfrc_applied[scene.body_ids, :3] += wind.step()
+                if not calm:
+                    data.xfrc_applied[body_ids, :3] += wind.step()
                 mujoco.mj_step(model, data)
                 stepped = True
                 step = k * steps + s + 1
-                if any(data.warning[w].number for w in _INSTABILITY):
+                control = s < steps - 1  # the next step's commands; the last is the planner's
+                if sensing and control:
+                    loop.measured[:, :3], loop.measured[:, 3:] = measure()
+                code, agent = loop.step(True, control, sensing, status["status"] == "ok")
+                if code == UNSTABLE:
                     break  # MuJoCo has reset the state: stop before recording it
-                err = data.qpos[pos_idx] - ref.step()[0]  # where it should be now
-                live = planner.active
-                err_sq = np.einsum("ni,ni->n", err[live], err[live])
-                sq_err += float(err_sq.sum())
-                far += int(np.count_nonzero(err_sq > FAR_FROM_REFERENCE**2))
-                samples += int(live.sum())
-                contacts.update(data, step, live)
-                if status["status"] == "ok":
-                    status = _vehicle_failure(
-                        data, pos_idx, quat_idx, vel_idx, err, live, k, step * dt
-                    )
+                if code != OK:
+                    status = {
+                        "status": "flipped" if code == FLIPPED else "runaway",
+                        "iteration": k,
+                        "agent": agent,
+                        "time_s": round(step * dt, 9),
+                        "position": [float(v) for v in data.qpos[pos_idx[agent]]],
+                    }
+                if data.ncon or contacts.previous:
+                    contacts.update(data, step, live)
                 if step % record_every == 0:
-                    states.append(data.qpos[np.c_[pos_idx, quat_idx]].copy())
+                    states.append(data.qpos[record_idx])
                     state_t.append(step * dt)
-                    state_err.append(np.linalg.norm(err, axis=1))
+                    state_err.append(np.linalg.norm(loop.error, axis=1))
             bad = _diverged_agent(data, scene.qpos_adr, scene.qvel_adr)
             if bad is not None:
                 status = {
@@ -253,7 +255,8 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
             record.reached(k, data.qpos[pos_idx], planner.active)
             done = k + 1
     except KeyboardInterrupt:
-        sq_err, samples, far, checkpoint, failure = saved
+        accumulators, checkpoint, failure = saved
+        loop.restore_accumulators(accumulators)
         contacts.restore(checkpoint)
         status = {"status": "interrupted", "iterations_completed": done}
         if failure["status"] != "ok":
@@ -263,6 +266,7 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
             [v for v, ok in zip(seq, keep, strict=True) if ok]
             for seq in (states, state_t, state_err)
         )
+    sq_err, samples, far = loop.accumulators()
     if progress is not None:
         progress.update(done)
 
@@ -329,35 +333,6 @@ class _PIDControl:
 
 def _mix(p, wrench: np.ndarray) -> np.ndarray:
     return mix(wrench[:, 0], wrench[:, 1:], p.allocation, p.thrust_min, p.thrust_max)
-
-
-def _vehicle_failure(
-    data, pos_idx, quat_idx, vel_idx, error, live, iteration: int, time_s: float
-) -> dict:
-    """Status "ok", or what went wrong with a live vehicle at this physics step:
-    upside down ("flipped"), or a "runaway": faster than any quadrotor flies,
-    or RUNAWAY_DISTANCE from its reference (MuJoCo does not flag it, the state
-    being finite). `error` (N, 3): position - reference."""
-    v = data.qvel[vel_idx]
-    checks = (
-        ("flipped", body_z_up(data.qpos[quat_idx]) < 0.0),
-        (
-            "runaway",
-            (np.einsum("ni,ni->n", v, v) > RUNAWAY_SPEED**2)
-            | (np.einsum("ni,ni->n", error, error) > RUNAWAY_DISTANCE**2),
-        ),
-    )
-    for status, bad in checks:
-        agents = np.flatnonzero(bad & live)
-        if agents.size:
-            return {
-                "status": status,
-                "iteration": iteration,
-                "agent": int(agents[0]),
-                "time_s": round(time_s, 9),
-                "position": [float(v) for v in data.qpos[pos_idx[agents[0]]]],
-            }
-    return {"status": "ok"}
 
 
 def _instability_warnings():

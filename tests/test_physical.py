@@ -94,17 +94,19 @@ def test_cli_runs_the_physical_model():
 
 
 def test_a_diverging_run_stops_and_says_so(monkeypatch):
-    import swarm_mj.physical as physical
+    from swarm_mj.kernels import FlightLoop
 
-    real = physical.lqr_commands
+    real = FlightLoop.step
 
-    def broken(*args, **kwargs):  # a controller that blows up after a while
-        cmd = real(*args, **kwargs)
-        broken.calls += 1
-        return cmd * (np.nan if broken.calls > 300 else 1.0)
+    def broken(self, score, control, measured, check):  # a controller that blows up
+        out = real(self, score, control, measured, check)
+        broken.calls += control
+        if broken.calls > 300:
+            self.thrust[:] = np.nan  # the rotors follow a NaN command
+        return out
 
     broken.calls = 0
-    monkeypatch.setattr(physical, "lqr_commands", broken)
+    monkeypatch.setattr(FlightLoop, "step", broken)
     r = swarm_mj.simulate("formation-snake", model="physical", overrides={"iterations": 20})
     m, t = r.metrics, r.trajectory
     # 300 good commands are 6 planner periods of 50 steps: iteration 6 goes bad.
@@ -156,25 +158,40 @@ class _FakeState:
         self.qvel = np.zeros(6 * n)
 
 
-def _failure(state, n):
-    from swarm_mj.physical import _vehicle_failure
+def _failure(state, n, reference=None):
+    """(code, agent) of the compiled step's failure check, vehicles at rest on
+    their references (default: where they are)."""
+    from controllers.pid import design_pid
+    from controllers.vehicle import load_vehicle
+    from swarm_mj.kernels import FlightLoop
+    from swarm_mj.paths import vehicle_path
 
-    pos_idx = (7 * np.arange(n))[:, None] + np.arange(3)
-    quat_idx = (7 * np.arange(n))[:, None] + np.arange(3, 7)
-    vel_idx = (6 * np.arange(n))[:, None] + np.arange(3)
-    error = np.zeros((n, 3))
-    return _vehicle_failure(state, pos_idx, quat_idx, vel_idx, error, np.ones(n, bool), 5, 0.5)
+    params = load_vehicle(vehicle_path("crazyflie"))
+    start = state.qpos.reshape(n, 7)[:, :3].copy() if reference is None else reference
+    adr = np.column_stack([7 * np.arange(n), 6 * np.arange(n), np.arange(n)])
+    loop = FlightLoop(
+        "pid", design_pid(params), params, start, adr, 0.002, 0.1, 1.5, 5.0,
+        far=0.15, runaway_speed=50.0, runaway_distance=10.0,
+    )  # fmt: skip
+    warnings = np.zeros(8, dtype=np.int32)
+    loop.bind(state.qpos, state.qvel, np.zeros((n, 6)), warnings)
+    return loop.step(score=True, control=False, measured=False, check=True)
 
 
 def test_a_flipped_or_runaway_vehicle_is_caught_at_the_step():
+    from swarm_mj.kernels import FLIPPED, OK, RUNAWAY
+
     state = _FakeState(3)
-    assert _failure(state, 3) == {"status": "ok"}
+    assert _failure(state, 3) == (OK, -1)
     state.qpos[7 + 3 : 7 + 7] = [0.0, 1.0, 0.0, 0.0]  # vehicle 1 upside down (180 deg about x)
-    assert _failure(state, 3)["status"] == "flipped" and _failure(state, 3)["agent"] == 1
+    assert _failure(state, 3) == (FLIPPED, 1)
     state = _FakeState(3)
     state.qvel[12:15] = [0.0, 0.0, -80.0]  # vehicle 2 at 80 m/s: finite, but no quadrotor
-    f = _failure(state, 3)
-    assert f["status"] == "runaway" and f["agent"] == 2 and f["iteration"] == 5
+    assert _failure(state, 3) == (RUNAWAY, 2)
+    state = _FakeState(3)
+    reference = state.qpos.reshape(3, 7)[:, :3].copy()
+    state.qpos[0] += 11.0  # vehicle 0 11 m from its reference: the controller has lost it
+    assert _failure(state, 3, reference) == (RUNAWAY, 0)
 
 
 class _FakeContacts:

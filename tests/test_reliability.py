@@ -149,17 +149,17 @@ def test_sigint_stops_a_physical_run_from_the_command_line(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen(
         [sys.executable, "-m", "swarm_mj.cli", "run", "tracking-sinusoidal"]
-        + ["--model", "physical", "--out", str(out)],
+        + ["--model", "physical", "--out", str(out), "--set", "iterations=20000"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(8)  # set-up takes 2-3 s; the 300 iterations take 15 s and more
+    time.sleep(8)  # set-up takes 2-3 s; the 20000 iterations a minute and more
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     m = json.loads((out / "metrics.json").read_text())
-    assert m["status"] == "interrupted" and 0 < m["iterations_completed"] < 300
+    assert m["status"] == "interrupted" and 0 < m["iterations_completed"] < 20000
     assert "Traceback" not in err
 
 
