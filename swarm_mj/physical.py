@@ -106,7 +106,7 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
     vehicle = mujoco.MjModel.from_xml_path(str(path))
     timestep = scenario.physics.timestep or vehicle.opt.timestep
     vehicle.opt.timestep = timestep  # the controllers are designed for the step they run at
-    scene = build_swarm_scene(path, x0, scenario.obstacles)
+    scene = build_swarm_scene(path, x0, scenario.obstacles, visual=False)  # see its doc
     model = scene.model
     model.opt.timestep = timestep
     data = mujoco.MjData(model)

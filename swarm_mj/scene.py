@@ -56,14 +56,30 @@ class SwarmScene:
 
 
 def build_swarm_scene(
-    vehicle: str | Path, positions: np.ndarray, obstacles: tuple[Obstacle, ...] = ()
+    vehicle: str | Path,
+    positions: np.ndarray,
+    obstacles: tuple[Obstacle, ...] = (),
+    *,
+    visual: bool = True,
 ) -> SwarmScene:
-    """Compose N vehicles at `positions` (N, 3) m with the obstacles."""
+    """Compose N vehicles at `positions` (N, 3) m with the obstacles.
+
+    `visual=False` leaves out the vehicles' geoms that take part in no
+    collision (contype = conaffinity = 0), with each body's inertia as the
+    full model compiles it, so the physics is the same (to rounding) at less
+    cost per step: about a third at N = 256 for the Crazyflie's seven
+    visual geoms. Renderers want the default.
+    """
     positions = np.asarray(positions, dtype=float)
     n = positions.shape[0]
     template = mjcf.from_path(str(vehicle))
+    solo = mujoco.MjModel.from_xml_path(str(vehicle)) if not visual else None
     arena = mjcf.RootElement(model="swarm")
     arena.compiler.angle = "radian"
+    # Each vehicle's body is fixed in its attachment frame: fused into it, the
+    # swarm has one body per vehicle instead of two (MuJoCo's kinematics and
+    # inertia passes cost per body).
+    arena.compiler.fusestatic = True
     arena.option.timestep = template.option.timestep
     arena.option.integrator = template.option.integrator
     _add_environment(arena, positions, obstacles)
@@ -71,8 +87,11 @@ def build_swarm_scene(
     for i in range(n):
         v = mjcf.from_path(str(vehicle))
         v.model = f"uav{i}"
-        for element in v.find_all("actuator") + v.find_all("key"):
-            element.remove()  # rotors act through xfrc_applied; keyframes are per vehicle
+        for element in v.find_all("actuator") + v.find_all("key") + v.find_all("sensor"):
+            # Rotors act through xfrc_applied; keyframes are per vehicle; the
+            # vehicles' MJCF sensors are not read (swarm_mj.faults.Sensor models
+            # sensing) and cost a pass of MuJoCo's per step.
+            element.remove()
         for j in v.find_all("joint"):
             if j.tag == "freejoint" or j.type == "free":
                 j.remove()  # the attachment frame gets the free joint instead
@@ -80,6 +99,8 @@ def build_swarm_scene(
         root_body.pos = [0.0, 0.0, 0.0]  # the frame places it; x(k) is this body's origin
         for attr in ("quat", "euler", "axisangle", "xyaxes", "zaxis"):
             setattr(root_body, attr, None)  # and orients it: the frame's quaternion is the body's
+        if solo is not None:
+            _physics_only(v, solo)
         color = PALETTE[i % len(PALETTE)]
         for geom in v.find_all("geom"):
             if (
@@ -96,7 +117,8 @@ def build_swarm_scene(
     xml = arena.to_xml_string()
     model = mujoco.MjModel.from_xml_string(xml, assets=arena.get_assets())
     frames = [model.body(f"uav{i}/").id for i in range(n)]
-    roots = [int(np.flatnonzero(model.body_parentid == f)[0]) for f in frames]
+    # The vehicle's root body, or the frame it was fused into.
+    roots = [int(np.r_[np.flatnonzero(model.body_parentid == f), f][0]) for f in frames]
     joint_ids = [model.body_jntadr[f] for f in frames]
     geom_agent = np.full(model.ngeom, -1)
     for i, root in enumerate(roots):
@@ -115,6 +137,29 @@ def build_swarm_scene(
         floor_geom=model.geom("floor").id,
         xml=xml,
     )
+
+
+def _physics_only(vehicle, compiled: mujoco.MjModel) -> None:
+    """Drop the non-colliding geoms of the MJCF `vehicle`, giving each body the
+    inertia the whole vehicle compiles to (`compiled`), so that nothing
+    physical changes."""
+    bodies = vehicle.worldbody.find_all("body")
+    geoms = vehicle.worldbody.find_all("geom")
+    if len(bodies) != compiled.nbody - 1 or len(geoms) != compiled.ngeom:
+        return  # elements outside the bodies' order (e.g. world geoms): keep it whole
+    for b, body in enumerate(bodies, start=1):
+        if body.inertial is not None:
+            body.inertial.remove()
+        body.add(
+            "inertial",
+            pos=compiled.body_ipos[b],
+            quat=compiled.body_iquat[b],
+            mass=compiled.body_mass[b],
+            diaginertia=compiled.body_inertia[b],
+        )
+    for g, geom in enumerate(geoms):
+        if compiled.geom_contype[g] == 0 and compiled.geom_conaffinity[g] == 0:
+            geom.remove()
 
 
 def _add_environment(arena, positions: np.ndarray, obstacles) -> None:

@@ -262,3 +262,35 @@ def test_a_tracking_leader_flies_its_path_whatever_its_lag():
     np.testing.assert_allclose(on_path, t["leader_target"][steady], atol=1e-12)
     pos = t["positions"][1:][steady, lead[steady]]
     assert np.linalg.norm(pos - on_path, axis=1).max() > 0.01  # the vehicle does lag
+
+
+@pytest.mark.parametrize("vehicle", ["crazyflie", "research_quad"])
+def test_the_physics_scene_steps_as_the_full_one(vehicle):
+    """Without its visual geoms and sensors, fused into one body per vehicle, the
+    scene the physical model flies moves exactly as the one that is rendered."""
+    import mujoco
+
+    from swarm_mj.paths import vehicle_path
+    from swarm_mj.scene import build_swarm_scene
+
+    start = np.array([[0.0, 0.0, 1.5], [1.0, 0.0, 1.5], [0.0, 1.0, 0.05]])  # one on the floor
+    full = build_swarm_scene(vehicle_path(vehicle), start)
+    lean = build_swarm_scene(vehicle_path(vehicle), start, visual=False)
+    assert lean.model.ngeom < full.model.ngeom and lean.model.nsensor == 0
+    assert lean.model.nbody == len(start) + 1  # the world and one body per vehicle
+    rng = np.random.default_rng(3)
+    qpos = full.model.qpos0.copy()
+    for i in range(len(start)):
+        quat = rng.normal(size=4)
+        qpos[7 * i + 3 : 7 * i + 7] = quat / np.linalg.norm(quat)
+    wrench = np.column_stack([rng.normal(0, 0.05, (3, 3)), rng.normal(0, 1e-4, (3, 3))])
+    out = []
+    for scene in (full, lean):
+        data = mujoco.MjData(scene.model)
+        data.qpos[:], data.qvel[:] = qpos, rng.normal(0, 1, 18) if not out else out[0][2]
+        data.xfrc_applied[scene.body_ids] = wrench
+        velocity = data.qvel.copy()
+        mujoco.mj_step(scene.model, data, nstep=200)
+        out.append((data.qpos.copy(), data.qvel.copy(), velocity))
+    np.testing.assert_allclose(out[1][0], out[0][0], atol=1e-12)
+    np.testing.assert_allclose(out[1][1], out[0][1], atol=1e-10)
