@@ -12,17 +12,27 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarm_mj.planning.topology import Graph, as_graph
 
-def neighbour_mean(values: np.ndarray, neighbours: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mean over each agent's neighbours of `values` (N, 3), and a has-neighbours mask (N,)."""
-    weights = neighbours.astype(float)
-    count = weights.sum(axis=1)
-    mean = (weights @ values) / np.maximum(count, 1.0)[:, None]
+
+def neighbour_mean(
+    values: np.ndarray, neighbours: np.ndarray | Graph
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean over each agent's neighbours of `values` (N, 3), and a has-neighbours mask (N,).
+
+    `neighbours`: an (N, N) bool matrix or a `Graph` (summed over its edges).
+    """
+    g = as_graph(neighbours)
+    count = g.degree()
+    mean = g.sum(values[g.dst]) / np.maximum(count, 1.0)[:, None]
     return mean, count > 0
 
 
 def aggregation_step(
-    positions: np.ndarray, neighbours: np.ndarray, leader: int, leader_target: np.ndarray
+    positions: np.ndarray,
+    neighbours: np.ndarray | Graph,
+    leader: int,
+    leader_target: np.ndarray,
 ) -> np.ndarray:
     """One iteration of eq 3-4 for every agent, (N, 3)."""
     mean, connected = neighbour_mean(positions, neighbours)
@@ -34,7 +44,7 @@ def aggregation_step(
 def formation_consensus_step(
     positions: np.ndarray,
     slots: np.ndarray,
-    neighbours: np.ndarray,
+    neighbours: np.ndarray | Graph,
     leader: int,
     leader_target: np.ndarray,
     *,

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarm_mj.planning.topology import Graph, as_graph, edge_values
+
 # Pivots closer to zero than this (in metres) count as singular: there the exact
 # Newton step is replaced by a damped (Levenberg-Marquardt) one.
 SINGULAR_TOL = 0.1
@@ -72,27 +74,42 @@ def newton_direction(y: np.ndarray, singular_tol: float = SINGULAR_TOL) -> np.nd
     return step
 
 
-def pair_directions(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit vectors u_ij from x_j to x_i (N, N, 3) and distances (N, N).
-
-    Coincident agents get a fixed antisymmetric direction from their indices, so
-    eq 6 stays defined and the pair separates deterministically.
-    """
-    diff = positions[:, None, :] - positions[None, :, :]
-    dist = np.linalg.norm(diff, axis=-1)
-    n = positions.shape[0]
-    # Points on a golden-angle spiral: distinct per index, so e_i - e_j != 0 for i != j.
+def _spiral(n: int) -> np.ndarray:
+    """Points (n, 3) on a golden-angle spiral: distinct per index, so e_i - e_j != 0 for i != j."""
     k = np.arange(n) + 0.5
     theta = np.pi * (1.0 + 5.0**0.5) * k
     zc = 1.0 - 2.0 * k / n
     rc = np.sqrt(1.0 - zc**2)
-    e = np.column_stack([rc * np.cos(theta), rc * np.sin(theta), zc])
-    fallback = e[:, None, :] - e[None, :, :]
-    fallback /= np.maximum(np.linalg.norm(fallback, axis=-1, keepdims=True), 1e-12)
+    return np.column_stack([rc * np.cos(theta), rc * np.sin(theta), zc])
+
+
+def edge_directions(
+    positions: np.ndarray, src: np.ndarray, dst: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors from x_dst to x_src (E, 3) and distances (E,), per edge.
+
+    Coincident agents get a fixed antisymmetric direction from their indices, so
+    eq 6 stays defined and the pair separates deterministically.
+    """
+    diff = positions[src] - positions[dst]
+    dist = np.linalg.norm(diff, axis=-1)
     coincident = dist < 1e-9
-    safe = np.where(coincident, 1.0, dist)
-    unit = np.where(coincident[..., None], fallback, diff / safe[..., None])
+    unit = diff / np.where(coincident, 1.0, dist)[:, None]
+    if coincident.any():  # rare: the spiral only then
+        e = _spiral(positions.shape[0])
+        fallback = e[src[coincident]] - e[dst[coincident]]
+        fallback /= np.maximum(np.linalg.norm(fallback, axis=-1, keepdims=True), 1e-12)
+        unit[coincident] = fallback
     return unit, dist
+
+
+def pair_directions(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors u_ij from x_j to x_i (N, N, 3) and distances (N, N)
+    (`edge_directions` over every ordered pair)."""
+    n = positions.shape[0]
+    src, dst = np.indices((n, n)).reshape(2, -1)
+    unit, dist = edge_directions(positions, src, dst)
+    return unit.reshape(n, n, 3), dist.reshape(n, n)
 
 
 def target_points(positions: np.ndarray, desired: np.ndarray) -> np.ndarray:
@@ -105,7 +122,7 @@ def target_points(positions: np.ndarray, desired: np.ndarray) -> np.ndarray:
 def attraction_step(
     positions: np.ndarray,
     desired: np.ndarray,
-    neighbours: np.ndarray,
+    neighbours: np.ndarray | Graph,
     saturation: float,
     unit: float = 1.0,
 ) -> np.ndarray:
@@ -122,28 +139,31 @@ def attraction_step(
     no unit, and in metres its singular planes sit 1 m from every target, which
     bends the Newton directions of agents a few metres away (see
     scripts/convergence_study.py for the effect).
+
+    `neighbours`: (N, N) bool or a `Graph`; `desired`: (N, N) m, or (E,) per
+    edge of the Graph. Only the links are evaluated: O(E), not O(N^2).
     """
-    y = positions[:, None, :] - target_points(positions, desired)
-    direction = newton_direction(y / unit) * unit
+    g = as_graph(neighbours)
+    d = edge_values(desired, g)
+    u, _ = edge_directions(positions, g.src, g.dst)
+    target = positions[g.dst] + d[:, None] * u  # t_ij of eq 6
+    direction = newton_direction((positions[g.src] - target) / unit) * unit
     norm = np.linalg.norm(direction, axis=-1, keepdims=True)
     scale = np.maximum(norm, saturation)
     contrib = np.where(scale > 0.0, direction / np.where(scale > 0.0, scale, 1.0), 0.0)
-    weights = neighbours.astype(float)
-    count = weights.sum(axis=1)
-    total = np.einsum("ij,ijk->ik", weights, contrib)
-    return total / np.maximum(count, 1.0)[:, None]
+    return g.sum(contrib) / np.maximum(g.degree(), 1.0)[:, None]
 
 
 def distance_error(
-    positions: np.ndarray, desired: np.ndarray, neighbours: np.ndarray
+    positions: np.ndarray, desired: np.ndarray, neighbours: np.ndarray | Graph
 ) -> np.ndarray:
     """zeta_i (eq 19), (N,): the mean over neighbours of | d_ij - ||x_i - x_j|| | in metres
-    (the printed eq 19 subtracts a vector from a scalar; this is its evident intent)."""
-    _, dist = pair_directions(positions)
-    weights = neighbours.astype(float)
-    count = weights.sum(axis=1)
-    err = (weights * np.abs(desired - dist)).sum(axis=1)
-    return err / np.maximum(count, 1.0)
+    (the printed eq 19 subtracts a vector from a scalar; this is its evident intent).
+    `desired` and `neighbours` as in `attraction_step`."""
+    g = as_graph(neighbours)
+    _, dist = edge_directions(positions, g.src, g.dst)
+    err = g.sum(np.abs(edge_values(desired, g) - dist))
+    return err / np.maximum(g.degree(), 1.0)
 
 
 def adaptive_step(
@@ -158,7 +178,9 @@ def adaptive_step(
     return p * np.exp(change)
 
 
-def plane_step(positions: np.ndarray, slots: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
+def plane_step(
+    positions: np.ndarray, slots: np.ndarray, neighbours: np.ndarray | Graph
+) -> np.ndarray:
     """Vertical step (N,) that imposes the pattern's plane: consensus on z - p_z.
 
     The paper imposes planar final formations (section 4). Distances alone
@@ -166,8 +188,8 @@ def plane_step(positions: np.ndarray, slots: np.ndarray, neighbours: np.ndarray)
     first order, so distance errors from out-of-plane offsets only decay like
     1/k. Agreeing on altitude (relative to the slots) removes that mode.
     """
+    g = as_graph(neighbours)
     rel = positions[:, 2] - slots[:, 2]
-    weights = neighbours.astype(float)
-    count = weights.sum(axis=1)
-    mean = (weights @ rel) / np.maximum(count, 1.0)
+    count = g.degree()
+    mean = g.sum(rel[g.dst]) / np.maximum(count, 1.0)
     return np.where(count > 0, mean - rel, 0.0)

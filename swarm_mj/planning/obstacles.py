@@ -41,7 +41,15 @@ def nearest_points(positions: np.ndarray, obstacles: ObstacleSet) -> tuple[np.nd
     return np.concatenate([pts_b, pts_c], axis=1), np.concatenate([dist_b, dist_c], axis=1)
 
 
+def _none(x: np.ndarray):
+    """No obstacles of a kind: skips a dozen array operations on empty arrays,
+    a fixed cost that dominated the planner step of small swarms."""
+    return np.zeros((x.shape[0], 0, 3)), np.zeros((x.shape[0], 0))
+
+
 def _boxes(x: np.ndarray, center: np.ndarray, half: np.ndarray):
+    if not len(center):
+        return _none(x)
     rel = x[:, None, :] - center[None, :, :]  # (N, B, 3)
     clamped = np.clip(rel, -half, half)
     outside = np.linalg.norm(rel - clamped, axis=-1)
@@ -60,6 +68,8 @@ def _boxes(x: np.ndarray, center: np.ndarray, half: np.ndarray):
 
 
 def _cylinders(x: np.ndarray, center: np.ndarray, radius: np.ndarray, half_h: np.ndarray):
+    if not len(center):
+        return _none(x)
     rel = x[:, None, :] - center[None, :, :]  # (N, C, 3)
     rho = np.linalg.norm(rel[..., :2], axis=-1)
     # Radial unit vector; an agent exactly on the axis takes +x.

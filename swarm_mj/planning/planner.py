@@ -16,7 +16,7 @@ import numpy as np
 from swarm_mj.planning import consensus, leader, newton, repulsion, topology
 from swarm_mj.planning.formations import desired_distances, pattern_offsets
 from swarm_mj.planning.obstacles import ObstacleSet, nearest_points, push_out
-from swarm_mj.planning.topology import JointConnectivity
+from swarm_mj.planning.topology import Graph, JointConnectivity
 from swarm_mj.planning.trajectories import step_towards, trajectory_point
 
 if TYPE_CHECKING:  # the planning layer reads scenarios but does not load them
@@ -105,7 +105,7 @@ class Planner:
             offsets=None if sw.offsets is None else np.array(sw.offsets),
             columns=sw.columns,
         )
-        self.desired = desired_distances(self.slots)
+        self.desired = desired_distances(self.slots)  # (N, N), for the metrics
         self.eps_r = pl.repulsion_range or 2.0 * sw.safety_distance
         self.eps_obstacle = pl.obstacle_range or self.eps_r
         self.rep = dict(gain=pl.repulsion_gain, c_r=pl.repulsion_cr, mu=pl.repulsion_mu)
@@ -208,8 +208,8 @@ class Planner:
 
     def _update_pattern(
         self, x: np.ndarray, target: np.ndarray, obstacle_dist: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Slots and desired distances in force at this iteration.
+    ) -> np.ndarray:
+        """The slots in force at this iteration.
 
         The nominal pattern, or, while any agent is within reshape_range of an
         obstacle, a single file along the leader's trail: the formation pattern
@@ -222,7 +222,7 @@ class Planner:
         if not (
             pl.reshape and self.obstacles.count and self.scenario.mission.kind != "aggregation"
         ):
-            return self.slots, self.desired
+            return self.slots
         dist = obstacle_dist[self.active]
         near = dist.size and float(dist.min()) < pl.reshape_range
         # A leader parked at its target with the pattern's slots clear: the file
@@ -237,12 +237,12 @@ class Planner:
             if self.clear_for >= pl.reshape_hold:
                 self.single_file = False
         if not self.single_file:
-            return self.slots, self.desired
+            return self.slots
         self.trail.append(target.copy())
         slots = np.zeros((self.n, 3))
         ranks = np.arange(self.file_order.size) * self.scenario.swarm.spacing
         slots[self.file_order] = _along_trail(np.asarray(self.trail), ranks, self.file_heading)
-        return slots, desired_distances(slots)
+        return slots
 
     def _parked(self, x: np.ndarray, target: np.ndarray) -> bool:
         return bool(np.linalg.norm(target - x[self.leader]) < 1e-6)
@@ -280,14 +280,18 @@ class Planner:
             self.switch_pending = False
             self._hand_over(leader.random_successor(self.rng, self.leader, self.active))
 
-        in_range = topology.adjacency(x, self.scenario.swarm.comm_range, self.active)
+        # Graphs as edge lists: one k-d tree serves the communication range and
+        # the repulsion range, so the iteration costs O(links), not O(N^2).
+        comm_range = self.scenario.swarm.comm_range
+        near = topology.near_graph(x, max(comm_range, self.eps_r))
+        in_range = topology.communication_graph(x, comm_range, self.active, candidates=near)
         adj = self._communication(k, in_range)
         # Nearest obstacle surfaces, once per iteration for repulsion and reshaping.
         surface, obstacle_dist = nearest_points(x, self.obstacles)
-        push_agents, push_obstacles = self._repulsion(x, surface, obstacle_dist)
+        push_agents, push_obstacles = self._repulsion(x, surface, obstacle_dist, near)
         push = repulsion.clip_norm(push_agents + push_obstacles, self.eps_r)
         target = self._leader_target(x, push_obstacles)
-        slots, desired = self._update_pattern(x, target, obstacle_dist.min(axis=1, initial=np.inf))
+        slots = self._update_pattern(x, target, obstacle_dist.min(axis=1, initial=np.inf))
         kind = self.scenario.mission.kind
 
         if kind == "aggregation":
@@ -304,6 +308,8 @@ class Planner:
             wanted += self.scenario.planner.feedforward * flow
         else:
             pl = self.scenario.planner
+            # d_ij of the slots in force, on the links only (as desired_distances).
+            desired = np.linalg.norm(slots[adj.src] - slots[adj.dst], axis=-1)
             lam = self._paper_lambda(x, desired, adj)[:, None]
             unit = pl.potential_unit or self.scenario.swarm.spacing
             wanted = x + lam * newton.attraction_step(x, desired, adj, pl.saturation, unit)
@@ -332,24 +338,27 @@ class Planner:
         self.previous = x.copy()
         self.previous_waypoints = nxt.copy()
         self.iteration += 1
+        connected = topology.is_connected(in_range, self.active)
         return PlannerStep(
             positions=nxt,
             leader=self.leader,
             leader_target=target,
-            links=int(in_range.sum() // 2),
-            connected=topology.is_connected(in_range, self.active),
+            links=in_range.links,
+            connected=connected,
             single_file=self.single_file,
-            links_up=int(adj.sum() // 2),
-            jointly_connected=self.joint.update(k, adj, self.active),
+            links_up=adj.links,
+            jointly_connected=self.joint.update(
+                k, adj, self.active, connected=connected if adj is in_range else None
+            ),
         )
 
-    def _communication(self, k: int, in_range: np.ndarray) -> np.ndarray:
+    def _communication(self, k: int, in_range: Graph) -> Graph:
         """The links that carry messages at iteration k: those in range, less the
         dropped ones, and none during a blackout. Repulsion and the safety filter
         do not use them: they stand for on-board sensing of nearby vehicles."""
         faults = self.scenario.faults
         if any(b.start <= k < b.start + b.length for b in faults.blackout):
-            return np.zeros_like(in_range)
+            return Graph.empty(self.n)
         if faults.link_drop_probability > 0:
             return topology.drop_links(in_range, faults.link_drop_probability, self.link_rng)
         return in_range
@@ -376,19 +385,28 @@ class Planner:
         return x
 
     def _repulsion(
-        self, x: np.ndarray, surface: np.ndarray, obstacle_dist: np.ndarray
+        self,
+        x: np.ndarray,
+        surface: np.ndarray,
+        obstacle_dist: np.ndarray,
+        near: Graph | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Delta x_r (N, 3) from other agents and from obstacles."""
         agents = repulsion.agent_repulsion(
-            x, self.eps_r, active=self.active, newton=self.method == "paper", **self.rep
+            x,
+            self.eps_r,
+            active=self.active,
+            newton=self.method == "paper",
+            candidates=near,
+            **self.rep,
         )
         obstacles = repulsion.obstacle_repulsion(
             x, surface, obstacle_dist, self.eps_obstacle, **self.rep
         )
         return agents, obstacles
 
-    def _paper_lambda(self, x: np.ndarray, desired: np.ndarray, adj: np.ndarray) -> np.ndarray:
-        """lambda_i: fixed, or adaptive (eq 19-21)."""
+    def _paper_lambda(self, x: np.ndarray, desired: np.ndarray, adj: Graph) -> np.ndarray:
+        """lambda_i: fixed, or adaptive (eq 19-21); `desired` per link of `adj`."""
         pl = self.scenario.planner
         if not pl.adaptive:
             return np.full(self.n, self.step_size)

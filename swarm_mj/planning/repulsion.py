@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_mj.planning.newton import newton_direction, pair_directions
+from swarm_mj.planning.newton import edge_directions, newton_direction
+from swarm_mj.planning.topology import Graph, near_graph
 
 # Distances below this are treated as this (m): keeps f finite at contact.
 _MIN_RANGE = 1e-3
@@ -40,24 +41,31 @@ def agent_repulsion(
     mu: float,
     active: np.ndarray | None = None,
     newton: bool = False,
+    candidates: Graph | None = None,
 ) -> np.ndarray:
     """Delta x_r (eq 16) from all other agents within eps_r, (N, 3).
 
     Proximity is sensed, not communicated, so every agent within range counts,
     neighbour or not. `newton=True` uses the paper's direction
     R_ij = +J^-1 F(x_i - x_j) (eq 18); otherwise the radial direction.
+    `candidates`: a `topology.near_graph` for at least eps_r (found here when
+    not given); the push is zero beyond eps_r, so only the pairs within it are
+    evaluated, in both directions (the Newton direction is not antisymmetric).
     """
-    unit, dist = pair_directions(positions)
+    x = np.asarray(positions, dtype=float)
+    g = near_graph(x, eps_r) if candidates is None else candidates
+    if active is not None:
+        g = g.subgraph(active[g.src] & active[g.dst])
+    unit, dist = edge_directions(x, g.src, g.dst)
+    near = dist < eps_r
+    g, unit, dist = g.subgraph(near), unit[near], dist[near]
     if newton:
         y = dist[..., None] * unit
         direction = -newton_direction(y)
         norm = np.linalg.norm(direction, axis=-1, keepdims=True)
         unit = np.where(norm > 1e-12, direction / np.maximum(norm, 1e-12), unit)
     mag = repulsion_magnitude(dist, eps_r, gain=gain, c_r=c_r, mu=mu)
-    np.fill_diagonal(mag, 0.0)
-    if active is not None:
-        mag = mag * (active[:, None] & active[None, :])
-    return np.einsum("ij,ijk->ik", mag, unit)
+    return g.sum(mag[:, None] * unit)
 
 
 def obstacle_repulsion(
@@ -124,18 +132,27 @@ def separate(
     Jacobi passes resolve the small overlaps that repulsion leaves.
     """
     x = positions.copy()
-    both = np.ones(x.shape[0], dtype=bool) if active is None else active
+    n = x.shape[0]
+    both = np.ones(n, dtype=bool) if active is None else active
     # Aim a hair (0.01%) beyond the distance: Jacobi passes in a jam approach
     # their target from below, so this keeps the result at or above it.
     goal = min_distance * (1.0 + 1e-4)
+    # Candidate pairs within goal + skin of where they were found (a Verlet
+    # list): they hold every pair within goal until some agent has moved half
+    # the skin, so the tree is rebuilt only then, not on every pass.
+    skin = goal
+    found_at = None
     for _ in range(passes):
-        unit, dist = pair_directions(x)
-        deficit = np.where((dist < goal) & both[:, None] & both[None, :], goal - dist, 0.0)
-        np.fill_diagonal(deficit, 0.0)
+        if found_at is None or np.linalg.norm(x - found_at, axis=1).max(initial=0.0) > skin / 2:
+            g = near_graph(x, goal + skin)
+            g = g.subgraph(both[g.src] & both[g.dst])
+            # i moves alone when j cannot, half when both can, not at all if i cannot.
+            share = np.where(movable[g.dst], 0.5, 1.0) * movable[g.src]
+            found_at = x.copy()
+        unit, dist = edge_directions(x, g.src, g.dst)
+        deficit = np.where(dist < goal, goal - dist, 0.0)
         if not deficit.any():
             break
-        # i moves alone when j cannot, half when both can, not at all if i cannot.
-        share = np.where(movable[None, :], 0.5, 1.0) * movable[:, None]
         # A 1% overshoot ends the passes instead of creeping up on the distance.
-        x += np.einsum("ij,ijk->ik", 1.01 * deficit * share, unit)
+        x += g.sum((1.01 * deficit * share)[:, None] * unit)
     return x

@@ -1,16 +1,132 @@
-"""Communication topology: who hears whom at iteration k (time-varying)."""
+"""Communication topology: who hears whom at iteration k (time-varying).
+
+Graphs are edge lists (`Graph`) found with a k-d tree, so an iteration costs
+O(links) rather than O(N^2); the (N, N) bool matrices of `adjacency` remain for
+callers that want one, and every function here takes either form.
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
-from scipy.sparse import csr_array
-from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 
 def pairwise_distances(positions: np.ndarray) -> np.ndarray:
     """(N, N) Euclidean distances between the rows of `positions` (N, 3), in metres."""
     diff = positions[:, None, :] - positions[None, :, :]
     return np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+
+
+def near_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Candidate pairs (i, j), i < j, for every pair closer than `radius` (m).
+
+    A superset: the tree's own distances may round differently from ours, so it
+    is asked for a hair more and callers apply their strict threshold to the
+    distances they compute. Agents with non-finite positions have no pairs (as
+    in the dense form, where their distances are NaN).
+    """
+    x = np.asarray(positions, dtype=float)
+    ids = np.flatnonzero(np.isfinite(x).all(axis=1))
+    # An unbalanced tree builds faster and queries as fast for spread-out swarms.
+    tree = cKDTree(x[ids], balanced_tree=False)
+    pairs = tree.query_pairs(radius * (1.0 + 1e-9), output_type="ndarray")
+    return ids[pairs[:, 0]], ids[pairs[:, 1]]
+
+
+def near_graph(positions: np.ndarray, radius: float) -> Graph:
+    """Both directions of the `near_pairs` candidates: filter it with
+    `Graph.subgraph` for each range it serves (one tree, one sort)."""
+    i, j = near_pairs(positions, radius)
+    return Graph.from_pairs(np.asarray(positions).shape[0], i, j)
+
+
+@dataclass(frozen=True, eq=False)  # arrays do not compare as a truth value
+class Graph:
+    """A graph on `n` agents as directed edges: dst[e] is a neighbour of src[e].
+
+    Edges are sorted by (src, dst), as np.nonzero lists a matrix, so per-agent
+    sums run over the neighbours in index order whichever form built the graph.
+    """
+
+    n: int
+    src: np.ndarray
+    dst: np.ndarray
+
+    @classmethod
+    def from_pairs(cls, n: int, i: np.ndarray, j: np.ndarray) -> Graph:
+        """The undirected graph of the pairs (i, j): both directions of each."""
+        src, dst = np.concatenate([i, j]), np.concatenate([j, i])
+        order = np.argsort(src * n + dst)
+        return cls(n, src[order], dst[order])
+
+    @classmethod
+    def from_dense(cls, adj: np.ndarray) -> Graph:
+        src, dst = np.nonzero(adj)
+        return cls(adj.shape[0], src, dst)
+
+    @classmethod
+    def empty(cls, n: int) -> Graph:
+        return cls(n, np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp))
+
+    @property
+    def links(self) -> int:
+        """Undirected links, as adj.sum() // 2 counts them."""
+        return self.src.size // 2
+
+    def dense(self) -> np.ndarray:
+        adj = np.zeros((self.n, self.n), dtype=bool)
+        adj[self.src, self.dst] = True
+        return adj
+
+    def subgraph(self, keep: np.ndarray) -> Graph:
+        """The edges where `keep` (per edge) is True."""
+        return Graph(self.n, self.src[keep], self.dst[keep])
+
+    def degree(self) -> np.ndarray:
+        """Neighbours per agent (N,), float as the means divide by it."""
+        return np.bincount(self.src, minlength=self.n).astype(float)
+
+    def sum(self, edge_values: np.ndarray) -> np.ndarray:
+        """Per-agent sums, (N,) or (N, K), of per-edge values, (E,) or (E, K),
+        over each agent's edges (in edge order)."""
+        v = np.asarray(edge_values, dtype=float)
+        if v.ndim == 1:
+            return np.bincount(self.src, weights=v, minlength=self.n)
+        return np.stack([self.sum(v[:, c]) for c in range(v.shape[1])], axis=-1)
+
+
+def as_graph(neighbours: np.ndarray | Graph) -> Graph:
+    """A `Graph` from either form (an (N, N) bool matrix or a Graph)."""
+    return neighbours if isinstance(neighbours, Graph) else Graph.from_dense(neighbours)
+
+
+def edge_values(matrix: np.ndarray, graph: Graph) -> np.ndarray:
+    """Per-edge values (E,) of an (N, N) matrix; per-edge values pass through."""
+    m = np.asarray(matrix, dtype=float)
+    return m[graph.src, graph.dst] if m.ndim == 2 else m
+
+
+def communication_graph(
+    positions: np.ndarray,
+    comm_range: float,
+    active: np.ndarray | None = None,
+    *,
+    candidates: Graph | None = None,
+) -> Graph:
+    """j is a neighbour of i when ||x_i - x_j|| < comm_range (see `adjacency`).
+
+    `candidates`: a `near_graph` for at least this range (one tree can serve
+    several ranges); found here when not given.
+    """
+    x = np.asarray(positions, dtype=float)
+    g = near_graph(x, comm_range) if candidates is None else candidates
+    diff = x[g.src] - x[g.dst]
+    keep = np.sqrt(np.einsum("ij,ij->i", diff, diff)) < comm_range  # as pairwise_distances
+    if active is not None:
+        keep &= active[g.src] & active[g.dst]
+    return g.subgraph(keep)
 
 
 def adjacency(
@@ -22,34 +138,64 @@ def adjacency(
     what makes it time-varying. Inactive agents (lost vehicles) have no links.
     No self-loops.
     """
-    adj = pairwise_distances(positions) < comm_range
-    np.fill_diagonal(adj, False)
-    if active is not None:
-        adj &= active[:, None] & active[None, :]
-    return adj
+    return communication_graph(positions, comm_range, active).dense()
 
 
-def components(adj: np.ndarray, active: np.ndarray | None = None) -> int:
+def component_labels(graph: np.ndarray | Graph) -> np.ndarray:
+    """Per agent (N,), the lowest index in its connected component (undirected).
+
+    Min-label hooking with pointer jumping, vectorised over the edges: a few
+    rounds of O(E) even for large swarms, without the fixed cost of building a
+    scipy sparse matrix (which dominated small swarms).
+    """
+    g = as_graph(graph)
+    labels = np.arange(g.n)
+    while True:
+        ls, ld = labels[g.src], labels[g.dst]
+        low = np.minimum(ls, ld)
+        hooked = labels.copy()  # each root takes the lowest root it touches
+        np.minimum.at(hooked, ls, low)
+        np.minimum.at(hooked, ld, low)
+        while True:  # point every agent straight at its root
+            jumped = hooked[hooked]
+            if np.array_equal(jumped, hooked):
+                break
+            hooked = jumped
+        if np.array_equal(hooked, labels):
+            return labels
+        labels = hooked
+
+
+def components(adj: np.ndarray | Graph, active: np.ndarray | None = None) -> int:
     """Number of connected components among the active agents."""
-    if active is not None:
-        adj = adj[np.ix_(active, active)]
-    if adj.shape[0] == 0:
-        return 0
-    count, _ = connected_components(csr_array(adj), directed=False)
-    return int(count)
+    g = as_graph(adj)
+    if active is None:
+        active = np.ones(g.n, dtype=bool)
+    g = g.subgraph(active[g.src] & active[g.dst])
+    # A component's label is its lowest member, an active agent: count those.
+    return int(np.count_nonzero(component_labels(g)[active] == np.flatnonzero(active)))
 
 
-def is_connected(adj: np.ndarray, active: np.ndarray | None = None) -> bool:
+def is_connected(adj: np.ndarray | Graph, active: np.ndarray | None = None) -> bool:
     """True when every active agent can reach every other through the graph."""
     return components(adj, active) <= 1
 
 
-def drop_links(adj: np.ndarray, probability: float, rng: np.random.Generator) -> np.ndarray:
+def drop_links(
+    adj: np.ndarray | Graph, probability: float, rng: np.random.Generator
+) -> np.ndarray | Graph:
     """`adj` with each undirected link lost independently with `probability`
-    (both directions together: a lost packet exchange, not a one-way link)."""
-    n = adj.shape[0]
-    keep = np.triu(rng.random((n, n)) >= probability, k=1)
-    return adj & (keep | keep.T)
+    (both directions together: a lost packet exchange, not a one-way link).
+    Returns the form it was given.
+
+    The draw is one uniform per ordered pair, (N, N), whatever the graph: the
+    same random stream, so the same links drop, as before there were edge lists.
+    """
+    g = as_graph(adj)
+    draw = rng.random((g.n, g.n))
+    lo, hi = np.minimum(g.src, g.dst), np.maximum(g.src, g.dst)
+    out = g.subgraph((draw[lo, hi] >= probability) & (lo != hi))  # the upper triangle decides
+    return out if isinstance(adj, Graph) else out.dense()
 
 
 class JointConnectivity:
@@ -57,18 +203,35 @@ class JointConnectivity:
     iterations is connected: the joint-connectivity condition under which
     consensus converges on a switching topology (Jadbabaie et al., 2003).
 
-    O(N^2) per iteration: the last iteration each link was up, per pair.
+    Keeps the graphs of the last `horizon` iterations and joins them only when
+    the current one is disconnected: O(links) per iteration.
     """
 
     def __init__(self, agents: int, horizon: int):
+        self.n = agents
         self.horizon = horizon
-        self.last_up = np.full((agents, agents), -horizon - 1, dtype=np.int64)
+        self.recent: list[tuple[int, Graph]] = []  # (iteration, graph), oldest first
 
-    def update(self, k: int, adj: np.ndarray, active: np.ndarray) -> bool | None:
-        """Record the graph of iteration k; None until `horizon` iterations are seen."""
-        self.last_up[adj] = k
+    def update(
+        self,
+        k: int,
+        adj: np.ndarray | Graph,
+        active: np.ndarray,
+        *,
+        connected: bool | None = None,
+    ) -> bool | None:
+        """Record the graph of iteration k; None until `horizon` iterations are seen.
+
+        `connected`: is_connected(adj, active) when the caller has it already.
+        """
+        g = as_graph(adj)
+        self.recent = [(j, h) for j, h in self.recent if k - j < self.horizon] + [(k, g)]
         if k + 1 < self.horizon:
             return None
-        if is_connected(adj, active):  # the union contains this graph
+        if connected is None:
+            connected = is_connected(g, active)
+        if connected:  # the union contains this graph
             return True
-        return is_connected(k - self.last_up < self.horizon, active)
+        src = np.concatenate([h.src for _, h in self.recent])
+        dst = np.concatenate([h.dst for _, h in self.recent])
+        return is_connected(Graph(self.n, src, dst), active)  # repeated links are harmless
