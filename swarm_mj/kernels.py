@@ -89,6 +89,7 @@ OK, UNSTABLE, FLIPPED, RUNAWAY = 0, 1, 2, 3
 LQR, PID = 0, 1
 
 _BISECTIONS = 40  # as controllers/mixer.py
+WORK_ROWS = 25  # scratch rows of `step`: reference 0-6, laws 7-14, mixer 15-17, loop 18-24
 # The laws' limits as plain floats: numba freezes module-level numbers, not dicts.
 _LQR_POSITION = lqr.ERROR_LIMITS["position"]
 _LQR_VELOCITY = lqr.ERROR_LIMITS["velocity"]
@@ -116,14 +117,14 @@ def _clip(v, lo, hi):
     return min(max(v, lo), hi)
 
 
-@numba.njit(cache=True)
-def _reference_step(st, i, c, t):
+@numba.njit(cache=True, inline="always")
+def _reference_step(st, i, c, t, work):
     """ReferenceGenerator.step for agent i at segment time t (after the increment)."""
     period, dt = c[C_PERIOD], c[C_DT]
     vmax, amax = c[C_MAX_SPEED], c[C_MAX_ACC]
-    pp = np.empty(3)
-    vp = np.empty(3)
-    ap = np.empty(3)
+    pp = work[0]
+    vp = work[1]
+    ap = work[2]
     if t > period * (1 + 1e-9):
         for a in range(3):
             pp[a] = st[i, P1 + a]
@@ -156,21 +157,21 @@ def _reference_step(st, i, c, t):
     k = _row_scale(ap[0], ap[1], ap[2], amax)
     for a in range(3):
         ap[a] *= k
-    vc = np.empty(3)
+    vc = work[3]
     for a in range(3):
         vc[a] = vp[a] + c[C_REF_KP] * (pp[a] - st[i, REF_P + a])
     k = _row_scale(vc[0], vc[1], vc[2], vmax)
-    ac = np.empty(3)
+    ac = work[4]
     for a in range(3):
         vc[a] *= k
         ac[a] = ap[a] + c[C_REF_KV] * (vc[a] - st[i, REF_V + a])
     k = _row_scale(ac[0], ac[1], ac[2], amax)
-    acc = np.empty(3)
+    acc = work[5]
     for a in range(3):
         ac[a] *= k
         acc[a] = st[i, REF_A + a] + c[C_REF_KA] * (ac[a] - st[i, REF_A + a]) * dt
     k = _row_scale(acc[0], acc[1], acc[2], amax)
-    v = np.empty(3)
+    v = work[6]
     for a in range(3):
         v[a] = st[i, REF_V + a] + acc[a] * k * dt
     k = _row_scale(v[0], v[1], v[2], vmax)
@@ -200,19 +201,19 @@ def _rotation(q, rot):
     rot[2, 2] = 1.0 - 2.0 * (xx + yy)
 
 
-@numba.njit(cache=True)
-def _lqr(st, i, c, rc, gain, pos, q, vel, rate, out):
+@numba.njit(cache=True, inline="always")
+def _lqr(st, i, c, rc, gain, pos, q, vel, rate, out, work):
     """lqr_commands then integrate_position_error for agent i; rotor thrusts into out."""
     g = c[C_GRAVITY]
     lim_p = _LQR_POSITION
     lim_v = _LQR_VELOCITY
     lim_a = _LQR_ACCELERATION * g
-    ra = np.empty(3)
+    ra = work[7]
     k = _row_scale(st[i, REF_A], st[i, REF_A + 1], st[i, REF_A + 2], lim_a)
     for a in range(3):
         ra[a] = st[i, REF_A + a] * k
-    ep = np.empty(3)
-    ev = np.empty(3)
+    ep = work[8]
+    ev = work[9]
     kp = _row_scale(
         pos[0] - st[i, REF_P], pos[1] - st[i, REF_P + 1], pos[2] - st[i, REF_P + 2], lim_p
     )
@@ -230,7 +231,7 @@ def _lqr(st, i, c, rc, gain, pos, q, vel, rate, out):
     s = math.sqrt(vx * vx + vy * vy + vz * vz)
     angle = 2.0 * math.atan2(s, sign * q[0])
     scale = angle / s if s > 1e-12 else 2.0
-    dev = np.empty(16)
+    dev = work[10]
     ref_angle = (-ra[1] / g, ra[0] / g, 0.0)
     rv = (vx * scale, vy * scale, vz * scale)
     for a in range(3):
@@ -238,7 +239,7 @@ def _lqr(st, i, c, rc, gain, pos, q, vel, rate, out):
         dev[3 + a] = rv[a] - ref_angle[a]
         dev[6 + a] = ev[a]
         dev[9 + a] = rate[a]
-    ref_thrust = np.empty(4)
+    ref_thrust = work[11]
     for r in range(4):
         ref_thrust[r] = rc[R_HOVER, r] + ra[2] * rc[R_THRUST_PER_ACC, r]
         dev[12 + r] = st[i, THRUST + r] - ref_thrust[r]
@@ -255,7 +256,7 @@ def _lqr(st, i, c, rc, gain, pos, q, vel, rate, out):
     for r in range(4):
         out[r] += extra * rc[R_COLLECTIVE_SHARE, r]
     # The integral, from the raw (unclipped) errors.
-    e = np.empty(3)
+    e = work[12]
     for a in range(3):
         e[a] = pos[a] - st[i, REF_P + a]
     small = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]) < lim_p
@@ -266,7 +267,7 @@ def _lqr(st, i, c, rc, gain, pos, q, vel, rate, out):
             value = value + e[a] * c[C_DT]
         st[i, INTEGRAL + a] = _clip(value, -bound, bound)
     # To the mixer as a wrench.
-    wrench = np.empty(4)
+    wrench = work[13]
     for row in range(4):
         acc = 0.0
         for r in range(4):
@@ -276,24 +277,21 @@ def _lqr(st, i, c, rc, gain, pos, q, vel, rate, out):
         out[r] = wrench[r]
 
 
-@numba.njit(cache=True)
-def _pid_position_loop(st, i, c, ax, pos, vel, first):
+@numba.njit(cache=True, inline="always")
+def _pid_position_loop(st, i, c, ax, pos, vel, first, work):
     """PIDController._position_loop for agent i."""
     g = c[C_GRAVITY]
     lat, vert = c[C_LAT_LIMIT], c[C_VERT_LIMIT]
-    e = np.empty(3)
+    e = work[7]
     for a in range(3):
         e[a] = st[i, REF_P + a] - pos[a]
     inside_xy = math.sqrt(e[0] * e[0] + e[1] * e[1]) < lat
-    inside = np.empty(3, dtype=np.bool_)
-    inside[0] = inside_xy
-    inside[1] = inside_xy
-    inside[2] = abs(e[2]) < vert
+    inside = (inside_xy, inside_xy, abs(e[2]) < vert)
     k = min(1.0, lat / max(math.sqrt(e[0] * e[0] + e[1] * e[1]), 1e-12))
     e[0] *= k
     e[1] *= k
     e[2] = _clip(e[2], -vert, vert)
-    de = np.empty(3)
+    de = work[8]
     for a in range(3):
         de[a] = st[i, REF_V + a] - vel[a]
     k = _row_scale(de[0], de[1], de[2], _PID_VELOCITY)
@@ -306,8 +304,8 @@ def _pid_position_loop(st, i, c, ax, pos, vel, first):
         bound = _PID_INTEGRAL_LIMIT * g / ax[A_KI, a]
         st[i, INTEGRAL + a] = _clip(integral, -bound, bound)
     k = _row_scale(st[i, REF_A], st[i, REF_A + 1], st[i, REF_A + 2], _PID_FEEDFORWARD * g)
-    ff = np.empty(3)
-    acc = np.empty(3)
+    ff = work[9]
+    acc = work[10]
     for a in range(3):
         ff[a] = st[i, REF_A + a] * k
         acc[a] = (
@@ -329,11 +327,11 @@ def _pid_position_loop(st, i, c, ax, pos, vel, first):
         st[i, B3_DES + a] = b[a] / norm
 
 
-@numba.njit(cache=True)
-def _pid(st, i, c, ax, pos, rot, vel, rate, run_position, first, out):
+@numba.njit(cache=True, inline="always")
+def _pid(st, i, c, ax, pos, rot, vel, rate, run_position, first, out, work):
     """PIDController.update for agent i: the wrench (T, tx, ty, tz) into out."""
     if run_position:
-        _pid_position_loop(st, i, c, ax, pos, vel, first)
+        _pid_position_loop(st, i, c, ax, pos, vel, first, work)
     g = c[C_GRAVITY]
     thrust = c[C_MASS] * (
         st[i, HELD_ACC] * rot[0, 2]
@@ -351,11 +349,11 @@ def _pid(st, i, c, ax, pos, rot, vel, rate, run_position, first, out):
     sin = math.sqrt(axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2])
     cos = b3[0] * d[0] + b3[1] * d[1] + b3[2] * d[2]
     k = math.atan2(sin, cos) / max(sin, 1e-12)
-    err = np.empty(3)
+    err = work[11]
     for a in range(2):
         err[a] = (rot[0, a] * axis[0] + rot[1, a] * axis[1] + rot[2, a] * axis[2]) * k
     err[2] = -math.atan2(rot[1, 0], rot[0, 0])
-    alpha = np.empty(3)
+    alpha = work[12]
     for a in range(3):
         # pid._sqrt_controller
         gain, accel = ax[A_KA, a], ax[A_BRAKE, a]
@@ -371,8 +369,8 @@ def _pid(st, i, c, ax, pos, rot, vel, rate, run_position, first, out):
         value = ax[A_KR, a] * (rate_cmd - rate[a]) - c[C_KDD] * (rate[a] - last) / c[C_DT]
         alpha[a] = _clip(value, -ax[A_ALPHA, a], ax[A_ALPHA, a])
         st[i, LAST_RATE + a] = rate[a]
-    jw = np.empty(3)
-    ja = np.empty(3)
+    jw = work[13]
+    ja = work[14]
     for a in range(3):
         jw[a] = 0.0
         ja[a] = 0.0
@@ -396,11 +394,11 @@ def _collective_range(scale, d_rp, rc):
     return lo, hi
 
 
-@numba.njit(cache=True)
-def _mix(wrench, rc, out):
+@numba.njit(cache=True, inline="always")
+def _mix(wrench, rc, out, work):
     """controllers/mixer.py's mix for one vehicle: rotor thrusts into out."""
-    d_rp = np.empty(4)
-    d_yaw = np.empty(4)
+    d_rp = work[15]
+    d_yaw = work[16]
     for r in range(4):
         d_rp[r] = wrench[1] * rc[R_INV + 1, r] + wrench[2] * rc[R_INV + 2, r]
         d_yaw[r] = wrench[3] * rc[R_INV + 3, r]
@@ -419,7 +417,7 @@ def _mix(wrench, rc, out):
         c_lo, c_hi = _collective_range(scale, d_rp, rc)
     collective = _clip(wrench[0], c_lo, max(c_lo, c_hi))
     room = np.inf
-    base = np.empty(4)
+    base = work[17]
     for r in range(4):
         base[r] = collective * rc[R_INV, r] + scale * d_rp[r]
         if d_yaw[r] > 0:
@@ -463,13 +461,13 @@ def step(
     """
     n = st.shape[0]
     code, agent = OK, -1
-    pos = np.empty(3)
-    vel = np.empty(3)
-    rate = np.empty(3)
-    q = np.empty(4)
+    # Scratch rows for the helpers (0-17) and this loop, allocated once per call:
+    # an allocation per agent would cost more than the arithmetic. The helpers
+    # are inlined: a call passing a dozen arrays costs their reference counts.
+    work = np.empty((WORK_ROWS, 16))
+    pos, vel, rate, q = work[18], work[19], work[20], work[21]
+    cmd, thrusts, torque = work[22], work[23], work[24]
     rot = np.empty((3, 3))
-    cmd = np.empty(4)
-    thrusts = np.empty(4)
     if score:
         if warnings[_BAD_QACC] or warnings[_BAD_QVEL] or warnings[_BAD_QPOS]:
             return UNSTABLE, -1
@@ -477,7 +475,7 @@ def step(
         t = sc[S_TIME]
         flipped, runaway = -1, -1
         for i in range(n):
-            _reference_step(st, i, c, t)
+            _reference_step(st, i, c, t, work)
             pa, va = adr[i, 0], adr[i, 1]
             err_sq = 0.0
             for a in range(3):
@@ -520,16 +518,15 @@ def step(
             q[a] = qpos[pa + 3 + a]
         _rotation(q, rot)
         if controller == LQR:
-            _lqr(st, i, c, rc, gain, pos, q, vel, rate, cmd)
+            _lqr(st, i, c, rc, gain, pos, q, vel, rate, cmd, work)
         else:
-            _pid(st, i, c, ax, pos, rot, vel, rate, run_position, first, cmd)
-        _mix(cmd, rc, cmd)
+            _pid(st, i, c, ax, pos, rot, vel, rate, run_position, first, cmd, work)
+        _mix(cmd, rc, cmd, work)
         # The rotors' wrench from their present thrust, then the lag towards the command.
         total = 0.0
         for r in range(4):
             thrusts[r] = st[i, THRUST + r] * st[i, EFFICIENCY + r]
             total += thrusts[r]
-        torque = np.empty(3)
         for a in range(3):
             torque[a] = 0.0
             for r in range(4):
