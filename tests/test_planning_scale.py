@@ -96,6 +96,53 @@ def test_agents_with_non_finite_positions_have_no_links_and_poison_no_one():
     assert np.all(np.isfinite(push[[0, 1, 3]]))
 
 
+@pytest.mark.parametrize("n", [2, 5, 17, topology.DENSE_BELOW - 1])
+def test_the_dense_candidate_search_lists_the_trees_edges(n):
+    # Small swarms compare all pairs instead of building a k-d tree: the same
+    # edges in the same (src, dst) order, so every per-agent sum is unchanged.
+    rng = np.random.default_rng(n)
+    x = rng.uniform(0.0, 3.0, (n, 3))
+    x[rng.random(n) < 0.1] = np.nan  # non-finite agents have no pairs in either
+    for r in (0.4, 1.5, 10.0):
+        dense = topology.near_graph(x, r)
+        tree = Graph.from_pairs(n, *topology.near_pairs(x, r))
+        np.testing.assert_array_equal(dense.src, tree.src)
+        np.testing.assert_array_equal(dense.dst, tree.dst)
+
+
+def test_graph_sums_are_those_of_one_bincount_per_column():
+    rng = np.random.default_rng(1)
+    for n in (4, 30, 200):  # from np.add.at (few values) to one flat bincount (many)
+        g = topology.near_graph(rng.uniform(0, 4, (n, 3)), 1.5)
+        for k in (1, 3, 6):
+            v = rng.normal(size=(g.src.size, k)) * 10.0 ** rng.uniform(-8, 8, (g.src.size, k))
+            per_column = [np.bincount(g.src, weights=v[:, c], minlength=n) for c in range(k)]
+            np.testing.assert_array_equal(g.sum(v), np.stack(per_column, axis=-1))
+    assert not g.degree().flags.writeable  # kept per graph: callers must not change it
+
+
+def test_the_planners_connectivity_is_that_of_its_graph_in_range():
+    # The planner keeps the last answer while the graph and the active agents
+    # stay the same: it must still follow every change of either.
+    s = hover_scenario(9, 4.0)
+    s = s.replace(faults=s.faults.__class__(**{**s.faults.__dict__, "leader_loss_iteration": 6}))
+    rng = np.random.default_rng(2)
+    x = np.asarray(s.swarm.start) * 1.4  # grid neighbours at the edge of range
+    planner = Planner(s, x, np.random.default_rng(0))
+    seen = set()
+    for _ in range(25):
+        x = x + rng.normal(0.0, 0.08, x.shape)
+        active = planner.active.copy()
+        out = planner.step(x)
+        if planner.active.sum() < active.sum():
+            active = planner.active.copy()  # the leader was lost at this iteration
+        g = topology.communication_graph(x, s.swarm.comm_range, active)
+        assert out.connected == topology.is_connected(g, active)
+        assert out.links == g.links
+        seen.add(out.connected)
+    assert seen == {True, False}  # both answers came up
+
+
 def test_drop_links_drops_the_same_links_in_either_form():
     _, x = _swarm(0, 40)
     adj = topology.adjacency(x, 2.0)

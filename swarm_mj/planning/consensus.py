@@ -18,7 +18,7 @@ from swarm_mj.planning.topology import Graph, as_graph
 def neighbour_mean(
     values: np.ndarray, neighbours: np.ndarray | Graph
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Mean over each agent's neighbours of `values` (N, 3), and a has-neighbours mask (N,).
+    """Mean over each agent's neighbours of `values` (N, K), and a has-neighbours mask (N,).
 
     `neighbours`: an (N, N) bool matrix or a `Graph` (summed over its edges).
     """
@@ -56,6 +56,23 @@ def formation_consensus_step(
     say it should be: mean_j (x_j + p_i - p_j). gain = 1 is the jump of eq 4.
     """
     mean, connected = neighbour_mean(positions - slots, neighbours)
+    return formation_consensus_update(
+        positions, slots, mean, connected, leader, leader_target, gain=gain
+    )
+
+
+def formation_consensus_update(
+    positions: np.ndarray,
+    slots: np.ndarray,
+    mean: np.ndarray,
+    connected: np.ndarray,
+    leader: int,
+    leader_target: np.ndarray,
+    *,
+    gain: float = 1.0,
+) -> np.ndarray:
+    """`formation_consensus_step` from `neighbour_mean(positions - slots, ...)`,
+    for a caller that takes that mean in one pass with other values."""
     wanted = mean + slots
     nxt = np.where(connected[:, None], positions + gain * (wanted - positions), positions)
     nxt[leader] = leader_target

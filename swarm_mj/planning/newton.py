@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_mj.planning.topology import Graph, as_graph, edge_values
+from swarm_mj.planning.topology import Graph, as_graph, edge_values, row_norms
 
 # Pivots closer to zero than this (in metres) count as singular: there the exact
 # Newton step is replaced by a damped (Levenberg-Marquardt) one.
@@ -57,13 +57,15 @@ def newton_direction(y: np.ndarray, singular_tol: float = SINGULAR_TOL) -> np.nd
     y1, y2, y3 = y[..., 0], y[..., 1], y[..., 2]
     a, b = y2 + 1.0, y3 + 1.0
     singular = (np.abs(a) < singular_tol) | (np.abs(b) < singular_tol)
-    a_safe = np.where(singular, 1.0, a)
-    b_safe = np.where(singular, 1.0, b)
-    d3 = -y3
-    d2 = -y2 / b_safe
-    d1 = -y1 - y1 * d2 / a_safe
-    step = np.stack([d1, d2, d3], axis=-1)
-    if np.any(singular):
+    any_singular = np.count_nonzero(singular)  # (cheaper than np.any on tiny arrays)
+    if any_singular:  # else the pivots are safe as they are
+        a = np.where(singular, 1.0, a)
+        b = np.where(singular, 1.0, b)
+    step = np.empty(y.shape)  # filled by column: np.stack costs ~10 us on tiny arrays
+    step[..., 2] = -y3
+    step[..., 1] = d2 = -y2 / b
+    step[..., 0] = -y1 - y1 * d2 / a
+    if any_singular:
         ys = y[singular]
         jac = attraction_jacobian(ys)
         f = attraction_potential(ys)
@@ -92,15 +94,24 @@ def edge_directions(
     eq 6 stays defined and the pair separates deterministically.
     """
     diff = positions[src] - positions[dst]
-    dist = np.linalg.norm(diff, axis=-1)
+    dist = row_norms(diff)
+    return edge_units(diff, dist, src, dst, positions.shape[0]), dist
+
+
+def edge_units(
+    diff: np.ndarray, dist: np.ndarray, src: np.ndarray, dst: np.ndarray, n: int
+) -> np.ndarray:
+    """The unit vectors of `edge_directions` from its differences x_src - x_dst
+    (E, 3) and distances (E,) on `n` agents: for callers that look at the
+    distances first, and often need no directions (or only some)."""
     coincident = dist < 1e-9
     unit = diff / np.where(coincident, 1.0, dist)[:, None]
-    if coincident.any():  # rare: the spiral only then
-        e = _spiral(positions.shape[0])
+    if np.count_nonzero(coincident):  # rare: the spiral only then (cheaper than .any())
+        e = _spiral(n)
         fallback = e[src[coincident]] - e[dst[coincident]]
         fallback /= np.maximum(np.linalg.norm(fallback, axis=-1, keepdims=True), 1e-12)
         unit[coincident] = fallback
-    return unit, dist
+    return unit
 
 
 def pair_directions(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -148,7 +159,7 @@ def attraction_step(
     u, _ = edge_directions(positions, g.src, g.dst)
     target = positions[g.dst] + d[:, None] * u  # t_ij of eq 6
     direction = newton_direction((positions[g.src] - target) / unit) * unit
-    norm = np.linalg.norm(direction, axis=-1, keepdims=True)
+    norm = row_norms(direction, keepdims=True)
     scale = np.maximum(norm, saturation)
     contrib = np.where(scale > 0.0, direction / np.where(scale > 0.0, scale, 1.0), 0.0)
     return g.sum(contrib) / np.maximum(g.degree(), 1.0)[:, None]
@@ -161,7 +172,7 @@ def distance_error(
     (the printed eq 19 subtracts a vector from a scalar; this is its evident intent).
     `desired` and `neighbours` as in `attraction_step`."""
     g = as_graph(neighbours)
-    _, dist = edge_directions(positions, g.src, g.dst)
+    dist = row_norms(positions[g.src] - positions[g.dst])  # as edge_directions, no directions
     err = g.sum(np.abs(edge_values(desired, g) - dist))
     return err / np.maximum(g.degree(), 1.0)
 

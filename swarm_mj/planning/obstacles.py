@@ -34,6 +34,8 @@ class ObstacleSet:
 
 def nearest_points(positions: np.ndarray, obstacles: ObstacleSet) -> tuple[np.ndarray, np.ndarray]:
     """Nearest surface points (N, M, 3) and signed distances (N, M), boxes first."""
+    if not obstacles.count:
+        return _none(positions)
     pts_b, dist_b = _boxes(positions, obstacles.box_center, obstacles.box_half)
     pts_c, dist_c = _cylinders(
         positions, obstacles.cyl_center, obstacles.cyl_radius, obstacles.cyl_half_height

@@ -134,6 +134,8 @@ class Planner:
         self.clear_for = 0
         self.switch_pending = False
         self.heading = self._initial_heading()
+        # (graph in range, active agents, connected) of the last iteration.
+        self._last_connectivity: tuple[Graph, np.ndarray, bool] | None = None
 
     # ------------------------------------------------------------------ roles
 
@@ -209,7 +211,8 @@ class Planner:
     def _update_pattern(
         self, x: np.ndarray, target: np.ndarray, obstacle_dist: np.ndarray
     ) -> np.ndarray:
-        """The slots in force at this iteration.
+        """The slots in force at this iteration (`obstacle_dist` (N, M): signed
+        distances to the known obstacles).
 
         The nominal pattern, or, while any agent is within reshape_range of an
         obstacle, a single file along the leader's trail: the formation pattern
@@ -223,7 +226,7 @@ class Planner:
             pl.reshape and self.obstacles.count and self.scenario.mission.kind != "aggregation"
         ):
             return self.slots
-        dist = obstacle_dist[self.active]
+        dist = obstacle_dist.min(axis=1, initial=np.inf)[self.active]  # to the nearest
         near = dist.size and float(dist.min()) < pl.reshape_range
         # A leader parked at its target with the pattern's slots clear: the file
         # may dissolve even with obstacles near (else it would stay for good
@@ -291,26 +294,29 @@ class Planner:
         push_agents, push_obstacles = self._repulsion(x, surface, obstacle_dist, near)
         push = repulsion.clip_norm(push_agents + push_obstacles, self.eps_r)
         target = self._leader_target(x, push_obstacles)
-        slots = self._update_pattern(x, target, obstacle_dist.min(axis=1, initial=np.inf))
+        slots = self._update_pattern(x, target, obstacle_dist)
         kind = self.scenario.mission.kind
 
         if kind == "aggregation":
             wanted = consensus.aggregation_step(x, adj, self.leader, target)
         elif self.method == "consensus":
-            wanted = consensus.formation_consensus_step(
-                x, slots, adj, self.leader, target, gain=self.step_size
-            )
             # Followers add their neighbours' last displacements x(k) - x(k-1): the
             # swarm's velocity, shared by consensus, so a moving formation does not
             # lag its leader. Measured motion, not commanded steps: a vehicle that
-            # lags its waypoints must not feed its tracking error back.
-            flow, _ = consensus.neighbour_mean(x - self.previous, adj)
-            wanted += self.scenario.planner.feedforward * flow
+            # lags its waypoints must not feed its tracking error back. Both means
+            # in one pass over the edges (columns sum independently: same bits).
+            means, informed = consensus.neighbour_mean(
+                np.concatenate([x - slots, x - self.previous], axis=1), adj
+            )
+            wanted = consensus.formation_consensus_update(
+                x, slots, means[:, :3], informed, self.leader, target, gain=self.step_size
+            )
+            wanted += self.scenario.planner.feedforward * means[:, 3:]
         else:
             pl = self.scenario.planner
             # d_ij of the slots in force, on the links only (as desired_distances).
-            desired = np.linalg.norm(slots[adj.src] - slots[adj.dst], axis=-1)
-            lam = self._paper_lambda(x, desired, adj)[:, None]
+            desired = topology.row_norms(slots[adj.src] - slots[adj.dst])
+            lam = self._paper_lambda(x, desired, adj)
             unit = pl.potential_unit or self.scenario.swarm.spacing
             wanted = x + lam * newton.attraction_step(x, desired, adj, pl.saturation, unit)
             if pl.flatten:
@@ -338,7 +344,7 @@ class Planner:
         self.previous = x.copy()
         self.previous_waypoints = nxt.copy()
         self.iteration += 1
-        connected = topology.is_connected(in_range, self.active)
+        connected = self._is_connected(in_range)
         return PlannerStep(
             positions=nxt,
             leader=self.leader,
@@ -351,6 +357,21 @@ class Planner:
                 k, adj, self.active, connected=connected if adj is in_range else None
             ),
         )
+
+    def _is_connected(self, in_range: Graph) -> bool:
+        """topology.is_connected(in_range, self.active), kept from the last
+        iteration while the graph and the active agents are the same: a
+        formation mostly keeps its neighbours, and comparing the edge lists
+        costs a fraction of finding the components."""
+        last = self._last_connectivity
+        if (
+            last is None
+            or not in_range.same_edges(last[0])
+            or np.count_nonzero(self.active != last[1])
+        ):
+            last = (in_range, self.active.copy(), topology.is_connected(in_range, self.active))
+            self._last_connectivity = last
+        return last[2]
 
     def _communication(self, k: int, in_range: Graph) -> Graph:
         """The links that carry messages at iteration k: those in range, less the
@@ -405,20 +426,22 @@ class Planner:
         )
         return agents, obstacles
 
-    def _paper_lambda(self, x: np.ndarray, desired: np.ndarray, adj: Graph) -> np.ndarray:
-        """lambda_i: fixed, or adaptive (eq 19-21); `desired` per link of `adj`."""
+    def _paper_lambda(self, x: np.ndarray, desired: np.ndarray, adj: Graph) -> float | np.ndarray:
+        """lambda_i, (N, 1): adaptive (eq 19-21), or fixed (then a scalar: the
+        same products as a column of it); `desired` per link of `adj`."""
         pl = self.scenario.planner
         if not pl.adaptive:
-            return np.full(self.n, self.step_size)
+            return self.step_size
         zeta = newton.distance_error(x, desired, adj)
         prev = zeta if self.zeta_prev is None else self.zeta_prev
         self.zeta_prev = zeta
-        return newton.adaptive_step(self.step_size, zeta, prev, exponent_limit=pl.adaptive_limit)
+        lam = newton.adaptive_step(self.step_size, zeta, prev, exponent_limit=pl.adaptive_limit)
+        return lam[:, None]
 
 
 def _horizontal_unit(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     h = np.array([v[0], v[1], 0.0])
-    norm = np.linalg.norm(h)
+    norm = np.sqrt(h.dot(h))  # np.linalg.norm(h) without its checks: the same bits
     return h / norm if norm > 1e-9 else fallback
 
 

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_mj.planning.newton import edge_directions, newton_direction
-from swarm_mj.planning.topology import Graph, near_graph
+from swarm_mj.planning.newton import edge_units, newton_direction
+from swarm_mj.planning.topology import DENSE_BELOW, Graph, near_graph, row_norms
 
 # Distances below this are treated as this (m): keeps f finite at contact.
 _MIN_RANGE = 1e-3
@@ -54,15 +54,19 @@ def agent_repulsion(
     """
     x = np.asarray(positions, dtype=float)
     g = near_graph(x, eps_r) if candidates is None else candidates
-    if active is not None:
-        g = g.subgraph(active[g.src] & active[g.dst])
-    unit, dist = edge_directions(x, g.src, g.dst)
-    near = dist < eps_r
-    g, unit, dist = g.subgraph(near), unit[near], dist[near]
+    # Distances of every candidate, then one filter (range and activity) and
+    # directions for the pairs kept only.
+    diff = x[g.src] - x[g.dst]
+    dist = row_norms(diff)
+    keep = dist < eps_r
+    if active is not None and np.count_nonzero(active) < g.n:  # (all active: no mask)
+        keep &= active[g.src] & active[g.dst]
+    g, diff, dist = g.subgraph(keep), diff[keep], dist[keep]
+    unit = edge_units(diff, dist, g.src, g.dst, x.shape[0])
     if newton:
         y = dist[..., None] * unit
         direction = -newton_direction(y)
-        norm = np.linalg.norm(direction, axis=-1, keepdims=True)
+        norm = row_norms(direction, keepdims=True)
         unit = np.where(norm > 1e-12, direction / np.maximum(norm, 1e-12), unit)
     mag = repulsion_magnitude(dist, eps_r, gain=gain, c_r=c_r, mu=mu)
     return g.sum(mag[:, None] * unit)
@@ -98,8 +102,9 @@ def clip_norm(steps: np.ndarray, limit: float | np.ndarray | None) -> np.ndarray
     """Scale each row of `steps` (N, 3) down to at most `limit` metres (None: unbounded)."""
     if limit is None:
         return steps
-    norm = np.linalg.norm(steps, axis=-1, keepdims=True)
-    limit = np.asarray(limit, dtype=float).reshape(-1, 1) if np.ndim(limit) else limit
+    norm = row_norms(steps, keepdims=True)
+    if not isinstance(limit, float):  # skips two calls for the common scalar bound
+        limit = np.asarray(limit, dtype=float).reshape(-1, 1) if np.ndim(limit) else limit
     return steps * np.minimum(1.0, limit / np.maximum(norm, 1e-12))
 
 
@@ -113,7 +118,7 @@ def prioritised_step(attraction: np.ndarray, push: np.ndarray, limit: float | No
     if limit is None:
         return attraction + push
     push = clip_norm(push, limit)
-    budget = limit - np.linalg.norm(push, axis=-1)
+    budget = limit - row_norms(push)
     return push + clip_norm(attraction, budget)
 
 
@@ -133,26 +138,37 @@ def separate(
     """
     x = positions.copy()
     n = x.shape[0]
-    both = np.ones(n, dtype=bool) if active is None else active
+    if active is not None and np.count_nonzero(active) == n:
+        active = None  # no links to leave out
     # Aim a hair (0.01%) beyond the distance: Jacobi passes in a jam approach
     # their target from below, so this keeps the result at or above it.
     goal = min_distance * (1.0 + 1e-4)
+    # Mostly no pair is too close. For a small swarm one dense candidate search
+    # at the distance itself settles that for less than a pass costs (for a
+    # large one, a second tree query whenever some pair is close would not).
+    if n < DENSE_BELOW and not near_graph(x, goal).src.size:
+        return x
     # Candidate pairs within goal + skin of where they were found (a Verlet
     # list): they hold every pair within goal until some agent has moved half
     # the skin, so the tree is rebuilt only then, not on every pass.
     skin = goal
     found_at = None
     for _ in range(passes):
-        if found_at is None or np.linalg.norm(x - found_at, axis=1).max(initial=0.0) > skin / 2:
+        if found_at is None or row_norms(x - found_at).max(initial=0.0) > skin / 2:
             g = near_graph(x, goal + skin)
-            g = g.subgraph(both[g.src] & both[g.dst])
+            if active is not None:
+                g = g.subgraph(active[g.src] & active[g.dst])
+            share = None  # found when first needed: mostly nothing is too close
+            found_at = x.copy()
+        diff = x[g.src] - x[g.dst]
+        dist = row_norms(diff)
+        deficit = np.where(dist < goal, goal - dist, 0.0)
+        if not np.count_nonzero(deficit):  # (cheaper than .any() on tiny arrays)
+            break
+        if share is None:
             # i moves alone when j cannot, half when both can, not at all if i cannot.
             share = np.where(movable[g.dst], 0.5, 1.0) * movable[g.src]
-            found_at = x.copy()
-        unit, dist = edge_directions(x, g.src, g.dst)
-        deficit = np.where(dist < goal, goal - dist, 0.0)
-        if not deficit.any():
-            break
+        unit = edge_units(diff, dist, g.src, g.dst, n)
         # A 1% overshoot ends the passes instead of creeping up on the distance.
         x += g.sum((1.01 * deficit * share)[:, None] * unit)
     return x

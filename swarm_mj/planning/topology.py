@@ -1,16 +1,26 @@
 """Communication topology: who hears whom at iteration k (time-varying).
 
 Graphs are edge lists (`Graph`) found with a k-d tree, so an iteration costs
-O(links) rather than O(N^2); the (N, N) bool matrices of `adjacency` remain for
-callers that want one, and every function here takes either form.
+O(links) rather than O(N^2) (below DENSE_BELOW agents by comparing all pairs,
+which lists the same edges for less fixed cost); the (N, N) bool matrices of
+`adjacency` remain for callers that want one, and every function here takes
+either form.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from scipy.spatial import cKDTree
+
+
+def row_norms(v: np.ndarray, *, keepdims: bool = False) -> np.ndarray:
+    """np.linalg.norm(v, axis=-1) by the same operations, so the same bits,
+    without its argument handling (a fixed ~5 us a call on tiny arrays)."""
+    return np.sqrt(np.add.reduce(v * v, axis=-1, keepdims=keepdims))
 
 
 def pairwise_distances(positions: np.ndarray) -> np.ndarray:
@@ -35,11 +45,39 @@ def near_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.nda
     return ids[pairs[:, 0]], ids[pairs[:, 1]]
 
 
+# Below this many agents `near_graph` compares all pairs: building and querying
+# a k-d tree costs ~80 us even for 4 agents, the dense form a few small calls
+# (they break even at about 64 agents).
+DENSE_BELOW = 64
+
+# Per-edge values below which `Graph.sum` uses np.add.at rather than bincount.
+_ADD_AT_BELOW = 300
+
+
 def near_graph(positions: np.ndarray, radius: float) -> Graph:
     """Both directions of the `near_pairs` candidates: filter it with
     `Graph.subgraph` for each range it serves (one tree, one sort)."""
-    i, j = near_pairs(positions, radius)
-    return Graph.from_pairs(np.asarray(positions).shape[0], i, j)
+    x = np.asarray(positions, dtype=float)
+    n = x.shape[0]
+    if n < DENSE_BELOW:
+        # The same superset as the tree's, from squared distances; non-finite
+        # positions give NaN or inf, so no pairs. np.nonzero lists the edges in
+        # (src, dst) order, as from_pairs sorts them.
+        diff = x[:, None, :] - x[None, :, :]
+        mask = np.add.reduce(diff * diff, axis=-1) < (radius * (1.0 + 1e-9)) ** 2
+        mask &= _off_diagonal(n)
+        return Graph(n, *mask.nonzero())
+    i, j = near_pairs(x, radius)
+    return Graph.from_pairs(n, i, j)
+
+
+@lru_cache(maxsize=8)
+def _off_diagonal(n: int) -> np.ndarray:
+    """(n, n) bool, False on the diagonal only (read-only; cheaper to apply
+    than np.fill_diagonal)."""
+    mask = ~np.eye(n, dtype=bool)
+    mask.flags.writeable = False
+    return mask
 
 
 @dataclass(frozen=True, eq=False)  # arrays do not compare as a truth value
@@ -53,6 +91,7 @@ class Graph:
     n: int
     src: np.ndarray
     dst: np.ndarray
+    _degree: np.ndarray | None = field(default=None, init=False, repr=False)
 
     @classmethod
     def from_pairs(cls, n: int, i: np.ndarray, j: np.ndarray) -> Graph:
@@ -80,13 +119,29 @@ class Graph:
         adj[self.src, self.dst] = True
         return adj
 
+    def same_edges(self, other: Graph) -> bool:
+        """The same edge list, in the same order."""
+        # count_nonzero of the differences: a fraction of np.array_equal's cost
+        # on small arrays.
+        return (
+            self.n == other.n
+            and self.src.size == other.src.size
+            and not np.count_nonzero(self.src != other.src)
+            and not np.count_nonzero(self.dst != other.dst)
+        )
+
     def subgraph(self, keep: np.ndarray) -> Graph:
         """The edges where `keep` (per edge) is True."""
         return Graph(self.n, self.src[keep], self.dst[keep])
 
     def degree(self) -> np.ndarray:
-        """Neighbours per agent (N,), float as the means divide by it."""
-        return np.bincount(self.src, minlength=self.n).astype(float)
+        """Neighbours per agent (N,), float as the means divide by it (read-only:
+        found once per graph, as several laws of an iteration divide by it)."""
+        if self._degree is None:  # (functools.cached_property costs more than bincount)
+            degree = np.bincount(self.src, minlength=self.n).astype(float)
+            degree.flags.writeable = False
+            object.__setattr__(self, "_degree", degree)
+        return self._degree
 
     def sum(self, edge_values: np.ndarray) -> np.ndarray:
         """Per-agent sums, (N,) or (N, K), of per-edge values, (E,) or (E, K),
@@ -94,7 +149,17 @@ class Graph:
         v = np.asarray(edge_values, dtype=float)
         if v.ndim == 1:
             return np.bincount(self.src, weights=v, minlength=self.n)
-        return np.stack([self.sum(v[:, c]) for c in range(v.shape[1])], axis=-1)
+        # Each agent's row adds its edges in edge order, from zero, in both forms
+        # (the sums of one bincount per column, bit for bit): np.add.at is the
+        # cheaper call for a few values, one bincount over the flattened
+        # (agent, column) bins for many.
+        k = v.shape[1]
+        if v.size < _ADD_AT_BELOW:
+            out = np.zeros((self.n, k))
+            np.add.at(out, self.src, v)
+            return out
+        bins = (self.src[:, None] * k + np.arange(k)).ravel()
+        return np.bincount(bins, weights=v.ravel(), minlength=self.n * k).reshape(self.n, k)
 
 
 def as_graph(neighbours: np.ndarray | Graph) -> Graph:
@@ -124,7 +189,7 @@ def communication_graph(
     g = near_graph(x, comm_range) if candidates is None else candidates
     diff = x[g.src] - x[g.dst]
     keep = np.sqrt(np.einsum("ij,ij->i", diff, diff)) < comm_range  # as pairwise_distances
-    if active is not None:
+    if active is not None and np.count_nonzero(active) < g.n:  # (all active: no mask)
         keep &= active[g.src] & active[g.dst]
     return g.subgraph(keep)
 
@@ -156,12 +221,14 @@ def component_labels(graph: np.ndarray | Graph) -> np.ndarray:
         hooked = labels.copy()  # each root takes the lowest root it touches
         np.minimum.at(hooked, ls, low)
         np.minimum.at(hooked, ld, low)
+        # (Equality as no differences: same shapes, and count_nonzero costs a
+        # fraction of np.array_equal or .all() on small arrays.)
         while True:  # point every agent straight at its root
             jumped = hooked[hooked]
-            if np.array_equal(jumped, hooked):
+            if not np.count_nonzero(jumped != hooked):
                 break
             hooked = jumped
-        if np.array_equal(hooked, labels):
+        if not np.count_nonzero(hooked != labels):
             return labels
         labels = hooked
 
@@ -169,8 +236,8 @@ def component_labels(graph: np.ndarray | Graph) -> np.ndarray:
 def components(adj: np.ndarray | Graph, active: np.ndarray | None = None) -> int:
     """Number of connected components among the active agents."""
     g = as_graph(adj)
-    if active is None:
-        active = np.ones(g.n, dtype=bool)
+    if active is None or np.count_nonzero(active) == g.n:  # nothing to leave out
+        return int(np.count_nonzero(component_labels(g) == np.arange(g.n)))
     g = g.subgraph(active[g.src] & active[g.dst])
     # A component's label is its lowest member, an active agent: count those.
     return int(np.count_nonzero(component_labels(g)[active] == np.flatnonzero(active)))
@@ -210,7 +277,7 @@ class JointConnectivity:
     def __init__(self, agents: int, horizon: int):
         self.n = agents
         self.horizon = horizon
-        self.recent: list[tuple[int, Graph]] = []  # (iteration, graph), oldest first
+        self.recent: deque[tuple[int, Graph]] = deque()  # (iteration, graph), oldest first
 
     def update(
         self,
@@ -225,7 +292,9 @@ class JointConnectivity:
         `connected`: is_connected(adj, active) when the caller has it already.
         """
         g = as_graph(adj)
-        self.recent = [(j, h) for j, h in self.recent if k - j < self.horizon] + [(k, g)]
+        while self.recent and k - self.recent[0][0] >= self.horizon:  # iterations come in order
+            self.recent.popleft()
+        self.recent.append((k, g))
         if k + 1 < self.horizon:
             return None
         if connected is None:
