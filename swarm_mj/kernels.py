@@ -12,9 +12,12 @@ The numpy modules stay the definitions, readable and tested against closed
 forms; this module is a transcription of them, line for line, and
 tests/test_kernels.py holds the two equal (to 1e-12) on random states.
 
-Every array the kernel touches is allocated once per run by `FlightLoop`; the
+Every array the kernel keeps is allocated once per run by `FlightLoop`; the
 per-agent state sits in the columns of one (N, STATE_COLUMNS) array, named by
-the offsets below, so that the call unboxes a dozen arrays, not fifty.
+the offsets below, so that a call unboxes a dozen arrays, not fifty (each
+costs about 0.1 us). Compiled once per machine and cached beside the module
+(numba's cache=True): the first run on a fresh install compiles for about
+10 s, later processes load it in well under one.
 """
 
 from __future__ import annotations
@@ -700,6 +703,9 @@ class FlightLoop:
             self.gain,
             warnings,
         )
+        # Compile (first use on this machine) or load the cached code now, in
+        # the set-up, not in the first step of the loop.
+        step(*self._arrays, False, False, False, False, self.controller)
 
     def step(self, score: bool, control: bool, measured: bool, check: bool) -> tuple[int, int]:
         """The compiled `step` on the bound arrays (see there)."""
