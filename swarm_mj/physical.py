@@ -190,9 +190,12 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
     status = {"status": "ok"}
     done = 0
     saved = (loop.accumulators(), contacts.checkpoint(), status)
-    loop.bind(data.qpos, data.qvel, data.xfrc_applied, data.warning.number)
+    warnings = data.warning.number  # a view: MuJoCo's counts as they change
+    loop.bind(data.qpos, data.qvel, data.xfrc_applied, warnings)
     body_ids = scene.body_ids
-    calm = wind.calm
+    wind_calm = wind.calm
+    last = steps - 1
+    healthy = True  # no vehicle failure yet (checked every step until one)
     # Composing and compiling the scene and designing the controller are set-up,
     # not the loop (at N = 64 they take longer than 2 s of flight).
     setup_s = time.perf_counter() - t_setup
@@ -214,18 +217,19 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
                 loop.measured[:, :3], loop.measured[:, 3:] = position, velocity
             loop.step(False, True, sensing, False)  # score, control, measured, check
             for s in range(steps):
-                if not calm:
+                if not wind_calm:
                     data.xfrc_applied[body_ids, :3] += wind.step()
                 mujoco.mj_step(model, data)
                 stepped = True
                 step = k * steps + s + 1
-                control = s < steps - 1  # the next step's commands; the last is the planner's
+                control = s < last  # the next step's commands; the last is the planner's
                 if sensing and control:
                     loop.measured[:, :3], loop.measured[:, 3:] = measure()
-                code, agent = loop.step(True, control, sensing, status["status"] == "ok")
+                code, agent = loop.step(True, control, sensing, healthy)
                 if code == UNSTABLE:
                     break  # MuJoCo has reset the state: stop before recording it
                 if code != OK:
+                    healthy = False
                     status = {
                         "status": "flipped" if code == FLIPPED else "runaway",
                         "iteration": k,
@@ -238,8 +242,8 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
                 if step % record_every == 0:
                     states.append(data.qpos[record_idx])
                     state_t.append(step * dt)
-                    state_err.append(np.linalg.norm(loop.error, axis=1))
-            bad = _diverged_agent(data, scene.qpos_adr, scene.qvel_adr)
+                    state_err.append(loop.error.copy())  # normed at the end
+            bad = _diverged_agent(data, scene.qpos_adr, scene.qvel_adr, warnings)
             if bad is not None:
                 status = {
                     "status": "diverged",
@@ -275,7 +279,8 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
     trajectory = record.as_dict(planner.slots, done)
     trajectory["state_time_s"] = np.asarray(state_t)
     trajectory["states"] = np.asarray(states).reshape(-1, n, 7)  # x y z qw qx qy qz, RECORD_HZ
-    trajectory["tracking_error"] = np.asarray(state_err).reshape(-1, n)  # m, from the reference
+    errors = np.asarray(state_err).reshape(-1, n, 3)
+    trajectory["tracking_error"] = np.linalg.norm(errors, axis=2)  # m, from the reference
     extra = {
         "tracking_rmse": float(np.sqrt(sq_err / max(samples, 1))),
         # Crazyswarm2's simulated flight test: the share of samples off the reference.
@@ -345,16 +350,20 @@ def _instability_warnings():
 
 
 _INSTABILITY = _instability_warnings()
+_INSTABILITY_IDS = np.array([int(w) for w in _INSTABILITY])
 
 
-def _diverged_agent(data, qpos_adr: np.ndarray, qvel_adr: np.ndarray) -> int | None:
+def _diverged_agent(data, qpos_adr: np.ndarray, qvel_adr: np.ndarray, warnings) -> int | None:
     """The vehicle whose state went bad, or None.
 
     MuJoCo resets the state itself when qpos, qvel or qacc become NaN, inf or
     huge, and counts a warning: the warning, not a NaN, is what is left to see.
+    `warnings`: data.warning.number.
     """
     import mujoco
 
+    if not warnings[_INSTABILITY_IDS].any() and np.isfinite(data.qpos).all():
+        return None
     # lastinfo is a dof index for qacc and qvel, a qpos index for qpos.
     for kind, adr in (
         (mujoco.mjtWarning.mjWARN_BADQACC, qvel_adr),

@@ -146,6 +146,9 @@ def test_ctrl_c_in_run_writes_the_partial_run_and_exits_130(monkeypatch, tmp_pat
 
 
 def test_sigint_stops_a_physical_run_from_the_command_line(tmp_path):
+    # Compile the closed loop's step here first (numba caches it on disk), so
+    # the subprocess is flying, not compiling, when the signal comes.
+    swarm_mj.simulate("formation-square", model="physical", overrides={"iterations": 1})
     out = tmp_path / "run"
     proc = subprocess.Popen(
         [sys.executable, "-m", "swarm_mj.cli", "run", "tracking-sinusoidal"]
