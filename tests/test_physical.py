@@ -294,3 +294,32 @@ def test_the_physics_scene_steps_as_the_full_one(vehicle):
         out.append((data.qpos.copy(), data.qvel.copy(), velocity))
     np.testing.assert_allclose(out[1][0], out[0][0], atol=1e-12)
     np.testing.assert_allclose(out[1][1], out[0][1], atol=1e-10)
+
+
+def test_contacts_of_one_step_are_counted_once_each_in_mujocos_order():
+    from swarm_mj.physical import _ContactCounter
+
+    scene = type(
+        "S",
+        (),
+        {
+            # geom 0 the floor, 1 an obstacle, 2-5 four vehicles
+            "geom_agent": np.array([-1, -1, 0, 1, 2, 3]),
+            "model": type("M", (), {"ngeom": 6}),
+            "obstacle_geoms": np.array([1]),
+            "floor_geom": 0,
+        },
+    )
+    counter = _ContactCounter(scene, 0.002)
+    # A box on a plane gives several contact points: still one contact.
+    pairs = [(4, 1), (0, 2), (2, 0), (3, 5), (0, 2), (5, 3), (1, 4)]
+    live = np.array([True, True, True, False])
+    counter.update(_FakeContacts(pairs), 1, live)
+    assert counter.counts == {"agent_agent": 1, "agent_obstacle": 1, "ground": 1, "lost_vehicle": 0}
+    assert [(e["kind"], e["agents"]) for e in counter.events] == [
+        ("agent_obstacle", [2]),
+        ("ground", [0]),
+        ("agent_agent", [1, 3]),  # lost vehicle 3 hit live vehicle 1: a collision
+    ]
+    counter.update(_FakeContacts(pairs), 2, live)  # the same contacts go on: nothing new
+    assert sum(counter.counts.values()) == 3
