@@ -2,6 +2,8 @@
 and size, changing over time, and never touching the run's numbers."""
 
 import json
+import multiprocessing
+import os
 
 import imageio.v2 as imageio
 import numpy as np
@@ -9,6 +11,7 @@ import pytest
 from cli_helper import cli as _cli
 
 import swarm_mj
+import swarm_mj.render as render
 from swarm_mj.render import (
     VideoOptions,
     _placed_shape,
@@ -158,3 +161,139 @@ def test_a_saved_run_renders_later_as_it_would_have_then(tmp_path):
     for args in (["render", "nowhere"], ["render", "later", "--out", "x.gif"]):
         bad = _cli(*args, cwd=tmp_path)
         assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+
+
+class _RawWriter:
+    """Stands in for the ffmpeg writer: keeps the RGB frames it is given (before
+    any encoding), optionally raising at the nth."""
+
+    def __init__(self, path, fail_at=None, error=KeyboardInterrupt):
+        open(path, "wb").close()  # as ffmpeg would
+        self.frames, self.fail_at, self.error = [], fail_at, error
+
+    def append_data(self, frame):
+        if len(self.frames) == self.fail_at:
+            raise self.error()
+        self.frames.append(np.array(frame))
+
+    def close(self):
+        pass
+
+
+def _raw_frames(monkeypatch, tmp_path, run, options, fail=None, **kwargs):
+    """The frames render_video hands its writer; `fail`: (n, error) raised at the nth."""
+    writers = []
+
+    def get_writer(path, **_):
+        writers.append(_RawWriter(path, *(fail or ())))
+        return writers[-1]
+
+    monkeypatch.setattr(imageio, "get_writer", get_writer)
+    count = render_video(run.scenario, run.trajectory, tmp_path / "v.mp4", options, **kwargs)
+    assert count == len(writers[0].frames)
+    return np.stack(writers[0].frames)
+
+
+def _shared_memory():
+    return set(os.listdir("/dev/shm")) if os.path.isdir("/dev/shm") else set()
+
+
+@pytest.mark.parametrize("model", ["ideal", "physical"])
+def test_worker_processes_draw_the_frames_one_process_draws(monkeypatch, tmp_path, model):
+    r = swarm_mj.simulate("formation-square", model, overrides={"iterations": 20})
+    here = _raw_frames(monkeypatch, tmp_path, r, SMALL, workers=1)
+    apart = _raw_frames(monkeypatch, tmp_path, r, SMALL, workers=2)
+    assert here.shape == apart.shape == (21, 96, 160, 3)
+    assert np.array_equal(here, apart)
+    assert multiprocessing.active_children() == []
+
+
+def test_a_parallel_render_encodes_a_whole_video(tmp_path):
+    r = swarm_mj.simulate("formation-square", overrides={"iterations": 12})
+    before = _shared_memory()
+    count = render_video(r.scenario, r.trajectory, tmp_path / "v.mp4", SMALL, workers=3)
+    assert count == len(_frames(tmp_path / "v.mp4")) == 13
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["v.mp4"]
+    assert multiprocessing.active_children() == [] and _shared_memory() <= before
+
+
+@pytest.mark.parametrize("error", [KeyboardInterrupt, OSError])
+def test_an_interrupted_parallel_render_leaves_nothing_behind(monkeypatch, tmp_path, error):
+    r = swarm_mj.simulate("formation-square", overrides={"iterations": 20})
+    before = _shared_memory()
+    with pytest.raises(error):
+        _raw_frames(monkeypatch, tmp_path, r, SMALL, fail=(5, error), workers=2)
+    assert list(tmp_path.iterdir()) == []  # no partial file, no video
+    assert multiprocessing.active_children() == []  # no worker left running
+    assert _shared_memory() <= before
+
+
+def test_a_failing_worker_fails_the_render_and_leaves_nothing(monkeypatch, tmp_path):
+    r = swarm_mj.simulate("formation-square", overrides={"iterations": 20})
+    plan = render._plan
+
+    def broken(*args):
+        p = plan(*args)
+        p.iters[7] = 10**6  # no such iteration: frame 7 cannot be drawn
+        return p
+
+    monkeypatch.setattr(render, "_plan", broken)
+    with pytest.raises(RuntimeError, match="frame 7 failed in a worker process"):
+        render_video(r.scenario, r.trajectory, tmp_path / "v.mp4", SMALL, workers=2)
+    assert list(tmp_path.iterdir()) == []
+    assert multiprocessing.active_children() == []
+
+
+def test_without_worker_processes_the_frames_are_drawn_here(monkeypatch, tmp_path):
+    r = swarm_mj.simulate("formation-square", overrides={"iterations": 10})
+
+    class NoProcesses:
+        def Pipe(self):
+            return multiprocessing.Pipe()
+
+        def Process(self, **_):
+            raise OSError("no processes here")
+
+    monkeypatch.setattr(render, "_context", NoProcesses)
+    with pytest.warns(RuntimeWarning, match="no worker processes .no processes here"):
+        frames = _raw_frames(monkeypatch, tmp_path, r, SMALL, workers=2)
+    assert len(frames) == 11 and sorted(p.name for p in tmp_path.iterdir()) == ["v.mp4"]
+
+
+def test_worker_count():
+    cores = render._cores()
+    assert render._worker_count(None, render.PARALLEL_MIN_FRAMES - 1) == 1  # a short video
+    assert render._worker_count(None, 10_000) == cores
+    assert render._worker_count(4, 3) == 3 and render._worker_count(1, 500) == 1
+    for bad in (0, -1, 2.0, True):
+        with pytest.raises(ValueError):
+            render._worker_count(bad, 500)
+
+
+def test_the_coarser_floor_grid_draws_the_same_frames(monkeypatch, tmp_path):
+    r = swarm_mj.simulate("corridor", overrides={"iterations": 20})
+    options = VideoOptions(width=480, height=270, fps=5)
+    coarse = _raw_frames(monkeypatch, tmp_path, r, options, workers=1)
+    monkeypatch.setattr(render, "FLOOR_GRID", 0.1)  # the scene's own grid
+    fine = _raw_frames(monkeypatch, tmp_path, r, options, workers=1)
+    d = np.abs(coarse.astype(int) - fine)
+    assert d.mean() < 0.05 and (d.max(axis=3) > 3).mean() < 1e-4
+
+
+def test_the_caption_is_stamped_in_place_as_on_a_copy():
+    from PIL import Image, ImageDraw
+
+    caption = render._Caption(720)
+    frame = np.random.default_rng(1).integers(0, 256, (720, 1280, 3), dtype=np.uint8)
+    text = "corridor physical    iteration 123    t = 12.34 s (2x)    leader UAV 3"
+    expected = frame.copy()
+    expected[: caption.band] = (expected[: caption.band] * 0.35).astype(np.uint8)
+    image = Image.fromarray(expected)
+    ImageDraw.Draw(image).text(
+        (caption.size // 2, (caption.band - caption.size) // 2),
+        text,
+        font=caption.font,
+        fill="white",
+    )
+    stamped = caption.stamp(frame, text)
+    assert stamped is frame and np.array_equal(stamped, np.asarray(image))
