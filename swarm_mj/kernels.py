@@ -92,6 +92,9 @@ OK, UNSTABLE, FLIPPED, RUNAWAY = 0, 1, 2, 3
 LQR, PID = 0, 1
 
 _BISECTIONS = 40  # as controllers/mixer.py
+# Every function below is compiled with numpy's error model: a division by zero
+# gives inf or nan as in the numpy modules, with no check and branch per
+# division (Python's model, numba's default, made the step twice as slow).
 WORK_ROWS = 25  # scratch rows of `step`: reference 0-6, laws 7-14, mixer 15-17, loop 18-24
 # The laws' limits as plain floats: numba freezes module-level numbers, not dicts.
 _LQR_POSITION = lqr.ERROR_LIMITS["position"]
@@ -108,19 +111,19 @@ _BAD_QVEL = int(mujoco.mjtWarning.mjWARN_BADQVEL)
 _BAD_QPOS = int(mujoco.mjtWarning.mjWARN_BADQPOS)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(error_model="numpy", cache=True, inline="always")
 def _row_scale(x, y, z, limit):
     """clip_rows' factor for one row (controllers/rows.py)."""
     norm = math.sqrt(x * x + y * y + z * z)
     return min(1.0, limit / max(norm, 1e-12))
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(error_model="numpy", cache=True, inline="always")
 def _clip(v, lo, hi):
     return min(max(v, lo), hi)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(error_model="numpy", cache=True, inline="always")
 def _reference_step(st, i, c, t, work):
     """ReferenceGenerator.step for agent i at segment time t (after the increment)."""
     period, dt = c[C_PERIOD], c[C_DT]
@@ -186,7 +189,7 @@ def _reference_step(st, i, c, t, work):
         st[i, REF_P + a] = st[i, REF_P + a] + v[a] * dt
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(error_model="numpy", cache=True, inline="always")
 def _rotation(q, rot):
     """quat_to_mat (swarm_mj/rotors.py) for one quaternion w, x, y, z."""
     norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
@@ -204,7 +207,7 @@ def _rotation(q, rot):
     rot[2, 2] = 1.0 - 2.0 * (xx + yy)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(error_model="numpy", cache=True, inline="always")
 def _lqr(st, i, c, rc, gain, pos, q, vel, rate, out, work):
     """lqr_commands then integrate_position_error for agent i; rotor thrusts into out."""
     g = c[C_GRAVITY]
@@ -280,7 +283,7 @@ def _lqr(st, i, c, rc, gain, pos, q, vel, rate, out, work):
         out[r] = wrench[r]
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(error_model="numpy", cache=True, inline="always")
 def _pid_position_loop(st, i, c, ax, pos, vel, first, work):
     """PIDController._position_loop for agent i."""
     g = c[C_GRAVITY]
@@ -330,7 +333,7 @@ def _pid_position_loop(st, i, c, ax, pos, vel, first, work):
         st[i, B3_DES + a] = b[a] / norm
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(error_model="numpy", cache=True, inline="always")
 def _pid(st, i, c, ax, pos, rot, vel, rate, run_position, first, out, work):
     """PIDController.update for agent i: the wrench (T, tx, ty, tz) into out."""
     if run_position:
@@ -386,7 +389,7 @@ def _pid(st, i, c, ax, pos, rot, vel, rate, run_position, first, out, work):
     out[3] = ja[2] + (rate[0] * jw[1] - rate[1] * jw[0])
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(error_model="numpy", cache=True, inline="always")
 def _collective_range(scale, d_rp, rc):
     lo, hi = -np.inf, np.inf
     for r in range(4):
@@ -397,7 +400,7 @@ def _collective_range(scale, d_rp, rc):
     return lo, hi
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(error_model="numpy", cache=True, inline="always")
 def _mix(wrench, rc, out, work):
     """controllers/mixer.py's mix for one vehicle: rotor thrusts into out."""
     d_rp = work[15]
@@ -432,7 +435,7 @@ def _mix(wrench, rc, out, work):
         out[r] = _clip(base[r] + yaw * d_yaw[r], rc[R_LO, r], rc[R_HI, r])
 
 
-@numba.njit(cache=True)
+@numba.njit(error_model="numpy", cache=True)
 def step(
     qpos,
     qvel,
@@ -547,7 +550,7 @@ def step(
     return code, agent
 
 
-@numba.njit(cache=True)
+@numba.njit(error_model="numpy", cache=True)
 def new_waypoint(st, sc, waypoint, period, max_speed):
     """ReferenceGenerator.new_waypoint: the next path segment, towards `waypoint` (N, 3)."""
     for i in range(st.shape[0]):
