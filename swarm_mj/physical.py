@@ -194,6 +194,7 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
     loop.bind(data.qpos, data.qvel, data.xfrc_applied, warnings)
     body_ids = scene.body_ids
     wind_calm = wind.calm
+    mj_step, flight_step = mujoco.mj_step, loop.step  # looked up once: called every step
     last = steps - 1
     healthy = True  # no vehicle failure yet (checked every step until one)
     # Composing and compiling the scene and designing the controller are set-up,
@@ -219,13 +220,13 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
             for s in range(steps):
                 if not wind_calm:
                     data.xfrc_applied[body_ids, :3] += wind.step()
-                mujoco.mj_step(model, data)
+                mj_step(model, data)
                 stepped = True
                 step = k * steps + s + 1
                 control = s < last  # the next step's commands; the last is the planner's
                 if sensing and control:
                     loop.measured[:, :3], loop.measured[:, 3:] = measure()
-                code, agent = loop.step(True, control, sensing, healthy)
+                code, agent = flight_step(True, control, sensing, healthy)
                 if code == UNSTABLE:
                     break  # MuJoCo has reset the state: stop before recording it
                 if code != OK:
