@@ -22,11 +22,16 @@ costs about 0.1 us). Compiled once per machine and cached beside the module
 
 from __future__ import annotations
 
+import ctypes
 import math
+import os
 
 import mujoco
 import numba
 import numpy as np
+from llvmlite import ir
+from numba.core import types
+from numba.extending import intrinsic
 
 from controllers import lqr, pid
 from controllers.reference import ReferenceGenerator
@@ -465,15 +470,27 @@ def step(
     (MuJoCo flagged bad qacc, qvel or qpos and reset the state), FLIPPED or
     RUNAWAY and the first vehicle it happened to.
     """
+    # Scratch rows for the helpers (0-17) and the step (18-24), allocated once
+    # per call: an allocation per agent would cost more than the arithmetic.
+    work = np.empty((WORK_ROWS, 16))
+    rot = np.empty((3, 3))
+    return _step(
+        qpos, qvel, xfrc, adr, measured, st, sc, c, rc, ax, gain, warnings,
+        score, control, use_measured, check, controller, work, rot,
+    )  # fmt: skip
+
+
+@numba.njit(error_model="numpy", cache=True, inline="always")
+def _step(
+    qpos, qvel, xfrc, adr, measured, st, sc, c, rc, ax, gain, warnings,
+    score, control, use_measured, check, controller, work, rot,
+):  # fmt: skip
+    """`step`'s body, on the caller's scratch arrays. The helpers are inlined:
+    a call passing a dozen arrays costs their reference counts."""
     n = st.shape[0]
     code, agent = OK, -1
-    # Scratch rows for the helpers (0-17) and this loop, allocated once per call:
-    # an allocation per agent would cost more than the arithmetic. The helpers
-    # are inlined: a call passing a dozen arrays costs their reference counts.
-    work = np.empty((WORK_ROWS, 16))
     pos, vel, rate, q = work[18], work[19], work[20], work[21]
     cmd, thrusts, torque = work[22], work[23], work[24]
-    rot = np.empty((3, 3))
     if score:
         if warnings[_BAD_QACC] or warnings[_BAD_QVEL] or warnings[_BAD_QPOS]:
             return UNSTABLE, -1
@@ -564,6 +581,76 @@ def new_waypoint(st, sc, waypoint, period, max_speed):
         for a in range(3):
             st[i, V1 + a] = d[a] * k
     sc[S_TIME] = 0.0
+
+
+@intrinsic
+def _call_mj_step(typingctx, function, model, data):
+    """Call `void mj_step(const mjModel*, mjData*)` at the address `function`
+    (all three int64 addresses): MuJoCo's step from compiled code."""
+
+    def codegen(context, builder, signature, args):
+        address, m, d = args
+        pointer = ir.IntType(8).as_pointer()
+        signature_ = ir.FunctionType(ir.VoidType(), [pointer, pointer])
+        target = builder.inttoptr(address, signature_.as_pointer())
+        builder.call(target, [builder.inttoptr(m, pointer), builder.inttoptr(d, pointer)])
+        return context.get_dummy_value()
+
+    return types.void(types.int64, types.int64, types.int64), codegen
+
+
+@numba.njit(error_model="numpy", cache=True)
+def fly(
+    qpos, qvel, xfrc, adr, measured, st, sc, c, rc, ax, gain, warnings,
+    contacts, wind, bodies, mj_step, model, data,
+    first, steps, step0, record_every, touching, check, controller,
+):  # fmt: skip
+    """Physics steps `first`, first + 1, ... of a planner period of `steps`, each
+    `mj_step` (through its C address, with the model's and data's) then `step`'s
+    scoring and the next step's commands (none after the last), all here.
+
+    Stops after the step that needs the caller: MuJoCo flagged a bad state, a
+    vehicle failed (when `check`), a contact exists now or did at the last step
+    (`touching`; `contacts` is the scene's contact-count sensor), a record is
+    due (every `record_every`-th step of the run, `step0` + s + 1 the step's
+    number) or the period ends. `wind` (steps, N, 3): forces added to the
+    rotor wrench of `bodies` before each step (empty: calm). Returns (s, code,
+    agent): the last step taken and `step`'s code for it.
+    """
+    work = np.empty((WORK_ROWS, 16))
+    rot = np.empty((3, 3))
+    last = steps - 1
+    for s in range(first, steps):
+        if wind.shape[0]:
+            for i in range(bodies.shape[0]):
+                for a in range(3):
+                    xfrc[bodies[i], a] += wind[s, i, a]
+        _call_mj_step(mj_step, model, data)
+        code, agent = _step(
+            qpos, qvel, xfrc, adr, measured, st, sc, c, rc, ax, gain, warnings,
+            True, s < last, False, check, controller, work, rot,
+        )  # fmt: skip
+        if code != OK or contacts[0] > 0 or touching or (step0 + s + 1) % record_every == 0:
+            return s, code, agent
+    return last, OK, -1
+
+
+def mj_step_address() -> int | None:
+    """The C address of `mj_step` in the MuJoCo library the bindings loaded (the
+    same file opened again is the same library), or None where it cannot be
+    found: then the loop steps MuJoCo from Python."""
+    folder = os.path.dirname(mujoco.__file__)
+    for name in sorted(os.listdir(folder)):
+        if not name.startswith(("libmujoco", "mujoco")) or not (
+            ".so" in name or name.endswith((".dylib", ".dll"))
+        ):
+            continue
+        try:
+            library = ctypes.CDLL(os.path.join(folder, name))
+            return ctypes.cast(library.mj_step, ctypes.c_void_p).value
+        except (OSError, AttributeError):
+            continue
+    return None
 
 
 class FlightLoop:
@@ -713,3 +800,40 @@ class FlightLoop:
     def step(self, score: bool, control: bool, measured: bool, check: bool) -> tuple[int, int]:
         """The compiled `step` on the bound arrays (see there)."""
         return step(*self._arrays, score, control, measured, check, self.controller)
+
+    def bind_mujoco(self, model, data, contacts: np.ndarray, bodies: np.ndarray) -> bool:
+        """Let `fly` step MuJoCo itself: the compiled model and data, the view of
+        the scene's contact-count sensor and the vehicles' body ids. False (and
+        `fly` unavailable) where MuJoCo's C step cannot be reached."""
+        address = mj_step_address()
+        if address is None or not hasattr(model, "_address") or not hasattr(data, "_address"):
+            return False
+        self._mujoco = (
+            contacts,
+            np.ascontiguousarray(bodies, dtype=np.int64),
+            address,
+            model._address,
+            data._address,
+        )
+        self._calm = np.zeros((0, len(bodies), 3))
+        self.fly(0, 0, 0, 1, False, False)  # compile or load it now, in the set-up
+        return True
+
+    def fly(
+        self,
+        first: int,
+        steps: int,
+        step0: int,
+        record_every: int,
+        touching: bool,
+        check: bool,
+        wind: np.ndarray | None = None,
+    ) -> tuple[int, int, int]:
+        """The compiled `fly` on the bound arrays (see there); `wind` (steps, N, 3)
+        or None."""
+        contacts, bodies, address, model, data = self._mujoco
+        forces = self._calm if wind is None else wind
+        return fly(
+            *self._arrays, contacts, forces, bodies, address, model, data,
+            first, steps, step0, record_every, touching, check, self.controller,
+        )  # fmt: skip

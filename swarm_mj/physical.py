@@ -197,6 +197,37 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
     mj_step, flight_step = mujoco.mj_step, loop.step  # looked up once: called every step
     last = steps - 1
     healthy = True  # no vehicle failure yet (checked every step until one)
+
+    def after_step(k: int, step: int, code: int, agent: int) -> bool:
+        """The Python side of physics step `step`: a failure, contacts, the
+        record. True: MuJoCo reset a bad state; stop before recording it."""
+        nonlocal healthy, status
+        if code == UNSTABLE:
+            return True
+        if code != OK:
+            healthy = False
+            status = {
+                "status": "flipped" if code == FLIPPED else "runaway",
+                "iteration": k,
+                "agent": agent,
+                "time_s": round(step * dt, 9),
+                "position": [float(v) for v in data.qpos[pos_idx[agent]]],
+            }
+        if data.ncon or contacts.previous:
+            contacts.update(data, step, live)
+        if step % record_every == 0:
+            states.append(data.qpos[record_idx])
+            state_t.append(step * dt)
+            state_err.append(loop.error.copy())  # normed at the end
+        return False
+
+    # Faulty sensing runs per step in Python (the sensor model and the filter
+    # are numpy); otherwise whole periods run compiled where MuJoCo's C step
+    # can be reached.
+    flying = not sensing and loop.bind_mujoco(
+        model, data, data.sensordata[scene.contact_count :][:1], body_ids
+    )
+    live = np.ones(n, dtype=bool)
     # Composing and compiling the scene and designing the controller are set-up,
     # not the loop (at N = 64 they take longer than 2 s of flight).
     setup_s = time.perf_counter() - t_setup
@@ -217,33 +248,33 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
             if sensing:
                 loop.measured[:, :3], loop.measured[:, 3:] = position, velocity
             loop.step(False, True, sensing, False)  # score, control, measured, check
-            for s in range(steps):
-                if not wind_calm:
-                    data.xfrc_applied[body_ids, :3] += wind.step()
-                mj_step(model, data)
-                stepped = True
-                step = k * steps + s + 1
-                control = s < last  # the next step's commands; the last is the planner's
-                if sensing and control:
-                    loop.measured[:, :3], loop.measured[:, 3:] = measure()
-                code, agent = flight_step(True, control, sensing, healthy)
-                if code == UNSTABLE:
-                    break  # MuJoCo has reset the state: stop before recording it
-                if code != OK:
-                    healthy = False
-                    status = {
-                        "status": "flipped" if code == FLIPPED else "runaway",
-                        "iteration": k,
-                        "agent": agent,
-                        "time_s": round(step * dt, 9),
-                        "position": [float(v) for v in data.qpos[pos_idx[agent]]],
-                    }
-                if data.ncon or contacts.previous:
-                    contacts.update(data, step, live)
-                if step % record_every == 0:
-                    states.append(data.qpos[record_idx])
-                    state_t.append(step * dt)
-                    state_err.append(loop.error.copy())  # normed at the end
+            if flying:
+                # The period in compiled code, MuJoCo's step included; back
+                # here only for what needs Python (see kernels.fly).
+                gusts = None if wind_calm else np.stack([wind.step().copy() for _ in range(steps)])
+                s = 0
+                while s < steps:
+                    s, code, agent = loop.fly(
+                        s, steps, k * steps, record_every, contacts.previous, healthy, gusts
+                    )
+                    stepped = True
+                    step = k * steps + s + 1
+                    if after_step(k, step, code, agent):
+                        break
+                    s += 1
+            else:
+                for s in range(steps):
+                    if not wind_calm:
+                        data.xfrc_applied[body_ids, :3] += wind.step()
+                    mj_step(model, data)
+                    stepped = True
+                    step = k * steps + s + 1
+                    control = s < last  # the next step's commands; the last is the planner's
+                    if sensing and control:
+                        loop.measured[:, :3], loop.measured[:, 3:] = measure()
+                    code, agent = flight_step(True, control, sensing, healthy)
+                    if after_step(k, step, code, agent):
+                        break
             bad = _diverged_agent(data, scene.qpos_adr, scene.qvel_adr, warnings)
             if bad is not None:
                 status = {

@@ -52,6 +52,7 @@ class SwarmScene:
     geom_agent: np.ndarray  # (ngeom,) agent owning each geom, -1 for the world and obstacles
     obstacle_geoms: np.ndarray  # geom ids of the obstacles
     floor_geom: int
+    contact_count: int  # sensordata index of the number of contacts (data.ncon)
     xml: str  # the composed MJCF, for inspection
 
 
@@ -114,6 +115,9 @@ def build_swarm_scene(
         frame.pos = positions[i]
         frame.add("freejoint", name="root")
 
+    # The number of contacts, as a sensor: sensordata is an array MuJoCo
+    # updates in place, which compiled code can watch (`swarm_mj.kernels.fly`).
+    arena.sensor.add("contact", name="contacts", data="found")
     xml = arena.to_xml_string()
     model = mujoco.MjModel.from_xml_string(xml, assets=arena.get_assets())
     frames = [model.body(f"uav{i}/").id for i in range(n)]
@@ -135,6 +139,7 @@ def build_swarm_scene(
         geom_agent=geom_agent,
         obstacle_geoms=obstacle_geoms,
         floor_geom=model.geom("floor").id,
+        contact_count=int(model.sensor_adr[model.sensor("contacts").id]),
         xml=xml,
     )
 

@@ -93,25 +93,39 @@ def test_cli_runs_the_physical_model():
     assert m["model"] == "physical" and m["controller"] == "lqr" and "tracking_rmse" in m
 
 
-def test_a_diverging_run_stops_and_says_so(monkeypatch):
+@pytest.mark.parametrize("path", ["compiled", "python"])
+def test_a_diverging_run_stops_and_says_so(monkeypatch, path):
+    from swarm_mj import kernels
     from swarm_mj.kernels import FlightLoop
 
-    real = FlightLoop.step
+    if path == "python":  # MuJoCo stepped from Python, one compiled call a step
+        monkeypatch.setattr(kernels, "mj_step_address", lambda: None)
+        real = FlightLoop.step
 
-    def broken(self, score, control, measured, check):  # a controller that blows up
-        out = real(self, score, control, measured, check)
-        broken.calls += control
-        if broken.calls > 300:
-            self.thrust[:] = np.nan  # the rotors follow a NaN command
-        return out
+        def broken(self, score, control, measured, check):  # a controller that blows up
+            out = real(self, score, control, measured, check)
+            broken.calls += control
+            if broken.calls > 300:
+                self.thrust[:] = np.nan  # the rotors follow a NaN command
+            return out
 
-    broken.calls = 0
-    monkeypatch.setattr(FlightLoop, "step", broken)
+        broken.calls = 0
+        monkeypatch.setattr(FlightLoop, "step", broken)
+    else:  # whole periods compiled, MuJoCo's step included
+        real_fly = FlightLoop.fly
+
+        def broken_fly(self, first, steps, step0, *args):
+            out = real_fly(self, first, steps, step0, *args)
+            if step0 + out[0] + 1 >= 300:
+                self.thrust[:] = np.nan
+            return out
+
+        monkeypatch.setattr(FlightLoop, "fly", broken_fly)
     r = swarm_mj.simulate("formation-snake", model="physical", overrides={"iterations": 20})
     m, t = r.metrics, r.trajectory
     # 300 good commands are 6 planner periods of 50 steps: iteration 6 goes bad.
     assert m["status"] == "diverged" and m["iteration"] == 6 and 0 <= m["agent"] < 4
-    # The command went bad at step 301 (0.602 s); MuJoCo flags the state it leads to.
+    # The command went bad after step 300 (0.600 s); MuJoCo flags the state it leads to.
     assert m["iterations_completed"] == 6 and 0.602 <= m["time_s"] <= 0.606
     assert np.isfinite(m["formation_error_final"])
     # Stopped at the bad step: MuJoCo's reset of the state is not recorded, and
@@ -267,7 +281,8 @@ def test_a_tracking_leader_flies_its_path_whatever_its_lag():
 @pytest.mark.parametrize("vehicle", ["crazyflie", "research_quad"])
 def test_the_physics_scene_steps_as_the_full_one(vehicle):
     """Without its visual geoms and sensors, fused into one body per vehicle, the
-    scene the physical model flies moves exactly as the one that is rendered."""
+    scene the physical model flies moves exactly as the one that is rendered
+    (its one sensor counts the contacts)."""
     import mujoco
 
     from swarm_mj.paths import vehicle_path
@@ -276,7 +291,7 @@ def test_the_physics_scene_steps_as_the_full_one(vehicle):
     start = np.array([[0.0, 0.0, 1.5], [1.0, 0.0, 1.5], [0.0, 1.0, 0.05]])  # one on the floor
     full = build_swarm_scene(vehicle_path(vehicle), start)
     lean = build_swarm_scene(vehicle_path(vehicle), start, visual=False)
-    assert lean.model.ngeom < full.model.ngeom and lean.model.nsensor == 0
+    assert lean.model.ngeom < full.model.ngeom and lean.model.nsensor == 1  # contacts
     assert lean.model.nbody == len(start) + 1  # the world and one body per vehicle
     rng = np.random.default_rng(3)
     qpos = full.model.qpos0.copy()

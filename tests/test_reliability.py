@@ -102,24 +102,40 @@ def test_an_interrupted_run_keeps_its_partial_trajectory(monkeypatch, model):
         assert t["state_time_s"][-1] <= 2.5 + 1e-9 and len(t["states"]) == 125
 
 
-def test_an_interrupt_between_physics_steps_keeps_the_completed_iterations(monkeypatch):
+@pytest.mark.parametrize("path", ["compiled", "python"])
+def test_an_interrupt_between_physics_steps_keeps_the_completed_iterations(monkeypatch, path):
     import mujoco
 
-    real, calls = mujoco.mj_step, [0]
+    from swarm_mj import kernels
 
-    def step(model, data, *args):
-        calls[0] += 1
-        if calls[0] == 25 * 50 + 20:  # 20 physics steps into iteration 25
-            raise KeyboardInterrupt
-        real(model, data, *args)
+    at = 25 * 50 + 20  # 20 physics steps into iteration 25
+    if path == "python":  # MuJoCo stepped from Python
+        monkeypatch.setattr(kernels, "mj_step_address", lambda: None)
+        real, calls = mujoco.mj_step, [0]
 
-    monkeypatch.setattr(mujoco, "mj_step", step)
+        def step(model, data, *args):
+            calls[0] += 1
+            if calls[0] == at:
+                raise KeyboardInterrupt
+            real(model, data, *args)
+
+        monkeypatch.setattr(mujoco, "mj_step", step)
+    else:  # whole periods compiled: the signal lands when the period hands back
+        real_fly = kernels.FlightLoop.fly
+
+        def fly(self, first, steps, step0, *args):
+            out = real_fly(self, first, steps, step0, *args)
+            if step0 + out[0] + 1 >= at:
+                raise KeyboardInterrupt
+            return out
+
+        monkeypatch.setattr(kernels.FlightLoop, "fly", fly)
     with pytest.raises(Interrupted) as info:
         swarm_mj.simulate("tracking-sinusoidal", model="physical")
     m, t = info.value.result.metrics, info.value.result.trajectory
     assert m["iterations_completed"] == 25 and t["positions"].shape[0] == 26
     assert t["state_time_s"][-1] == pytest.approx(2.5) and len(t["states"]) == 125
-    monkeypatch.setattr(mujoco, "mj_step", real)
+    monkeypatch.undo()
     whole = swarm_mj.simulate("tracking-sinusoidal", model="physical", overrides={"iterations": 25})
     # Scored on the 25 iterations alone: as a run of 25 iterations is.
     for key in ("tracking_rmse", "far_from_reference_share", "collisions", "formation_error"):

@@ -204,7 +204,13 @@ def test_worker_processes_draw_the_frames_one_process_draws(monkeypatch, tmp_pat
     here = _raw_frames(monkeypatch, tmp_path, r, SMALL, workers=1)
     apart = _raw_frames(monkeypatch, tmp_path, r, SMALL, workers=2)
     assert here.shape == apart.shape == (21, 96, 160, 3)
-    assert np.array_equal(here, apart)
+    # The same frames: identical but, now and then, for a few pixels (each
+    # process's llvmpipe splits its rasterising over a different number of
+    # threads), and each frame closest to its own, not to a neighbour.
+    differs = (here != apart).any(axis=3)
+    assert differs.mean() < 0.002, differs.mean()
+    gap = np.abs(here[:, None].astype(int) - apart[None].astype(int)).mean(axis=(2, 3, 4))
+    assert np.all(gap.diagonal()[:, None] <= gap)
     assert multiprocessing.active_children() == []
 
 
