@@ -14,9 +14,10 @@ import time
 _shared_counter = None  # a multiprocessing.Value in worker processes
 
 # Rough cost of one step of each kind of loop, relative to a physical-model
-# iteration (50 physics steps of a 4-vehicle swarm), so that one bar over runs
-# and renders moves at an even pace: a frame at 720p costs about three.
-WORK = {"ideal": 0.02, "physical": 1.0, "frame": 3.0}
+# iteration (50 physics steps of a 4-vehicle swarm, about 1.1 ms), so that one
+# bar over runs and renders moves at an even pace: an ideal iteration is mostly
+# the planner's 0.3 ms, a frame at 720p about 75 ms (docs/performance.md).
+WORK = {"ideal": 0.3, "physical": 1.0, "frame": 70.0}
 
 
 def report_to(counter) -> None:
