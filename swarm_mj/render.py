@@ -484,7 +484,7 @@ def _render_in_workers(plan: _Plan, writer, bar, workers: int) -> bool:
             return (f % workers) * depth + (f // workers) % depth
 
         for f in range(min(count, workers * depth)):
-            conns[f % workers].send((f, slot(f)))
+            _send(conns[f % workers], (f, slot(f)))
         for f in range(count):
             if bar is not None:
                 bar.update(f)
@@ -493,9 +493,9 @@ def _render_in_workers(plan: _Plan, writer, bar, workers: int) -> bool:
                 raise RuntimeError(f"rendering frame {f} failed in a worker process:\n{message[1]}")
             writer.append_data(frames[slot(f)])
             if f + workers * depth < count:
-                conns[f % workers].send((f + workers * depth, slot(f)))
+                _send(conns[f % workers], (f + workers * depth, slot(f)))
         for conn in conns:
-            conn.send(None)  # done: close the renderer and exit
+            _send(conn, None)  # done: close the renderer and exit
         for proc in procs:
             proc.join(timeout=10)
     finally:
@@ -512,6 +512,16 @@ def _render_in_workers(plan: _Plan, writer, bar, workers: int) -> bool:
         # Unmapped once the last view of it has gone (see _mapped).
         block.unlink()
     return True
+
+
+def _send(conn, task) -> None:
+    """Hand a worker a task. One that has exited (a frame failed in it) is
+    found out when its frame is awaited: its last message, the error, is
+    still in the pipe."""
+    try:
+        conn.send(task)
+    except (BrokenPipeError, ConnectionResetError):
+        pass
 
 
 def _unavailable(reason) -> bool:
