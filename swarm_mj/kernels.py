@@ -12,6 +12,12 @@ The numpy modules stay the definitions, readable and tested against closed
 forms; this module is a transcription of them, line for line, and
 tests/test_kernels.py holds the two equal (to 1e-12) on random states.
 
+`fly` goes further: a whole planner period in one call, MuJoCo's own C
+`mj_step` called from compiled code between the steps (through its address in
+the library the bindings loaded), back in Python only for what needs it: a
+contact, a failure, the 50 Hz record. Where that address cannot be found the
+loop calls `step` once per physics step instead.
+
 Every array the kernel keeps is allocated once per run by `FlightLoop`; the
 per-agent state sits in the columns of one (N, STATE_COLUMNS) array, named by
 the offsets below, so that a call unboxes a dozen arrays, not fifty (each

@@ -2,10 +2,11 @@
 
 Each planner iteration reads the measured positions from MuJoCo (closed loop),
 produces waypoints under the speed bound, and the controller tracks the
-reference between them for one planner period at the physics rate. Each
-physics step is one call of the compiled step of `swarm_mj.kernels`
-(reference, control law, mixer, rotor wrench and lag through `xfrc_applied`,
-scoring: the numpy modules transcribed, O(N)), then `mj_step`. Collisions are
+reference between them for one planner period at the physics rate: the
+compiled step of `swarm_mj.kernels` (reference, control law, mixer, rotor
+wrench and lag through `xfrc_applied`, scoring: the numpy modules
+transcribed, O(N)) and `mj_step`, a whole period in one compiled call
+(`kernels.fly`) unless the sensing is faulty. Collisions are
 counted from MuJoCo's contacts; a vehicle that flips or a state that diverges
 is reported in the metrics' `status`.
 """
