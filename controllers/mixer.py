@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-_BISECTIONS = 40  # halvings of the roll/pitch scale: 2^-40 is far below any rotor's resolution
+BISECTIONS = 40  # halvings of the roll/pitch scale: 2^-40 is far below any rotor's resolution
 
 
 def mix(
@@ -40,7 +40,7 @@ def mix(
     tight = c_lo > c_hi
     if np.any(tight):
         a, b = np.zeros(tight.sum()), np.ones(tight.sum())
-        for _ in range(_BISECTIONS):
+        for _ in range(BISECTIONS):
             mid = (a + b) / 2
             m_lo, m_hi = _collective_range(mid, d_rp[tight], lo[tight], hi[tight], w)
             ok = m_lo <= m_hi

@@ -29,6 +29,7 @@ costs about 0.1 us). Compiled once per machine and cached beside the module
 from __future__ import annotations
 
 import ctypes
+import functools
 import math
 import os
 
@@ -39,7 +40,7 @@ from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 
-from controllers import lqr, pid
+from controllers import lqr, mixer, pid
 from controllers.reference import ReferenceGenerator
 from controllers.vehicle import VehicleParams
 
@@ -102,10 +103,12 @@ CONSTANTS = 18
 OK, UNSTABLE, FLIPPED, RUNAWAY = 0, 1, 2, 3
 LQR, PID = 0, 1
 
-_BISECTIONS = 40  # as controllers/mixer.py
 # Every function below is compiled with numpy's error model: a division by zero
 # gives inf or nan as in the numpy modules, with no check and branch per
-# division (Python's model, numba's default, made the step twice as slow).
+# division (Python's model, numba's default, made the step twice as slow); and
+# cached on disk. The per-agent helpers are inlined into their callers.
+_compiled = numba.njit(error_model="numpy", cache=True)
+_inlined = numba.njit(error_model="numpy", cache=True, inline="always")
 WORK_ROWS = 25  # scratch rows of `step`: reference 0-6, laws 7-14, mixer 15-17, loop 18-24
 # The laws' limits as plain floats: numba freezes module-level numbers, not dicts.
 _LQR_POSITION = lqr.ERROR_LIMITS["position"]
@@ -122,19 +125,19 @@ _BAD_QVEL = int(mujoco.mjtWarning.mjWARN_BADQVEL)
 _BAD_QPOS = int(mujoco.mjtWarning.mjWARN_BADQPOS)
 
 
-@numba.njit(error_model="numpy", cache=True, inline="always")
+@_inlined
 def _row_scale(x, y, z, limit):
     """clip_rows' factor for one row (controllers/rows.py)."""
     norm = math.sqrt(x * x + y * y + z * z)
     return min(1.0, limit / max(norm, 1e-12))
 
 
-@numba.njit(error_model="numpy", cache=True, inline="always")
+@_inlined
 def _clip(v, lo, hi):
     return min(max(v, lo), hi)
 
 
-@numba.njit(error_model="numpy", cache=True, inline="always")
+@_inlined
 def _reference_step(st, i, c, t, work):
     """ReferenceGenerator.step for agent i at segment time t (after the increment)."""
     period, dt = c[C_PERIOD], c[C_DT]
@@ -200,7 +203,7 @@ def _reference_step(st, i, c, t, work):
         st[i, REF_P + a] = st[i, REF_P + a] + v[a] * dt
 
 
-@numba.njit(error_model="numpy", cache=True, inline="always")
+@_inlined
 def _rotation(q, rot):
     """quat_to_mat (swarm_mj/rotors.py) for one quaternion w, x, y, z."""
     norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
@@ -218,7 +221,7 @@ def _rotation(q, rot):
     rot[2, 2] = 1.0 - 2.0 * (xx + yy)
 
 
-@numba.njit(error_model="numpy", cache=True, inline="always")
+@_inlined
 def _lqr(st, i, c, rc, gain, pos, q, vel, rate, out, work):
     """lqr_commands then integrate_position_error for agent i; rotor thrusts into out."""
     g = c[C_GRAVITY]
@@ -294,7 +297,7 @@ def _lqr(st, i, c, rc, gain, pos, q, vel, rate, out, work):
         out[r] = wrench[r]
 
 
-@numba.njit(error_model="numpy", cache=True, inline="always")
+@_inlined
 def _pid_position_loop(st, i, c, ax, pos, vel, first, work):
     """PIDController._position_loop for agent i."""
     g = c[C_GRAVITY]
@@ -344,7 +347,7 @@ def _pid_position_loop(st, i, c, ax, pos, vel, first, work):
         st[i, B3_DES + a] = b[a] / norm
 
 
-@numba.njit(error_model="numpy", cache=True, inline="always")
+@_inlined
 def _pid(st, i, c, ax, pos, rot, vel, rate, run_position, first, out, work):
     """PIDController.update for agent i: the wrench (T, tx, ty, tz) into out."""
     if run_position:
@@ -400,7 +403,7 @@ def _pid(st, i, c, ax, pos, rot, vel, rate, run_position, first, out, work):
     out[3] = ja[2] + (rate[0] * jw[1] - rate[1] * jw[0])
 
 
-@numba.njit(error_model="numpy", cache=True, inline="always")
+@_inlined
 def _collective_range(scale, d_rp, rc):
     lo, hi = -np.inf, np.inf
     for r in range(4):
@@ -411,7 +414,7 @@ def _collective_range(scale, d_rp, rc):
     return lo, hi
 
 
-@numba.njit(error_model="numpy", cache=True, inline="always")
+@_inlined
 def _mix(wrench, rc, out, work):
     """controllers/mixer.py's mix for one vehicle: rotor thrusts into out."""
     d_rp = work[15]
@@ -423,7 +426,7 @@ def _mix(wrench, rc, out, work):
     c_lo, c_hi = _collective_range(scale, d_rp, rc)
     if c_lo > c_hi:
         a, b = 0.0, 1.0
-        for _ in range(_BISECTIONS):
+        for _ in range(mixer.BISECTIONS):
             mid = (a + b) / 2
             m_lo, m_hi = _collective_range(mid, d_rp, rc)
             if m_lo <= m_hi:
@@ -446,7 +449,7 @@ def _mix(wrench, rc, out, work):
         out[r] = _clip(base[r] + yaw * d_yaw[r], rc[R_LO, r], rc[R_HI, r])
 
 
-@numba.njit(error_model="numpy", cache=True)
+@_compiled
 def step(
     qpos,
     qvel,
@@ -486,7 +489,7 @@ def step(
     )  # fmt: skip
 
 
-@numba.njit(error_model="numpy", cache=True, inline="always")
+@_inlined
 def _step(
     qpos, qvel, xfrc, adr, measured, st, sc, c, rc, ax, gain, warnings,
     score, control, use_measured, check, controller, work, rot,
@@ -573,7 +576,7 @@ def _step(
     return code, agent
 
 
-@numba.njit(error_model="numpy", cache=True)
+@_compiled
 def new_waypoint(st, sc, waypoint, period, max_speed):
     """ReferenceGenerator.new_waypoint: the next path segment, towards `waypoint` (N, 3)."""
     for i in range(st.shape[0]):
@@ -605,7 +608,7 @@ def _call_mj_step(typingctx, function, model, data):
     return types.void(types.int64, types.int64, types.int64), codegen
 
 
-@numba.njit(error_model="numpy", cache=True)
+@_compiled
 def fly(
     qpos, qvel, xfrc, adr, measured, st, sc, c, rc, ax, gain, warnings,
     contacts, wind, bodies, mj_step, model, data,
@@ -641,6 +644,7 @@ def fly(
     return last, OK, -1
 
 
+@functools.cache
 def mj_step_address() -> int | None:
     """The C address of `mj_step` in the MuJoCo library the bindings loaded (the
     same file opened again is the same library), or None where it cannot be

@@ -258,7 +258,6 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
                     s, code, agent = loop.fly(
                         s, steps, k * steps, record_every, contacts.previous, healthy, gusts
                     )
-                    stepped = True
                     step = k * steps + s + 1
                     if after_step(k, step, code, agent):
                         break
