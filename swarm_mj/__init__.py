@@ -6,6 +6,7 @@ integrator model to MuJoCo quadrotors.
     result = swarm_mj.simulate(scenario, model="ideal")
     result.metrics["formation_error_final"]
     result.save("runs/square")
+    swarm_mj.sweep("formation-square", seeds=range(100), grid={"swarm.comm_range": [3, 5, 8]})
 """
 
 import os
@@ -16,6 +17,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from swarm_mj.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
 from swarm_mj.simulate import Result, simulate
+from swarm_mj.sweeps import sweep
 
 __version__ = "0.1.0"
 __all__ = [
@@ -25,4 +27,5 @@ __all__ = [
     "builtin_scenarios",
     "load_scenario",
     "simulate",
+    "sweep",
 ]

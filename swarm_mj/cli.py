@@ -8,6 +8,9 @@
                  [--set KEY=VALUE ...] [--out DIR] [--video]
     swarm-mj render RUN_DIR [--out FILE.mp4] [video options]
     swarm-mj bench [--agents 4,16,64,256] [--seconds S] [--repeats R] [--json]
+    swarm-mj sweep SCENARIO --seeds 0:100 [--grid KEY=V1,V2,... ...] [--set KEY=VALUE ...]
+                 [--model ideal|physical] [--controller lqr|pid] [--out DIR]
+                 [--address auto|HOST:PORT] [--workers N] [--force]
 
 Video options (run, compare, render): --camera chase|overview|both, --size WxH,
 --fps N, --speed X (simulated seconds per second of video).
@@ -149,6 +152,48 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument("--controller", choices=CONTROLLERS, default="lqr", help="default: lqr")
     bench.add_argument("--json", action="store_true", help="print the numbers as JSON")
+
+    swp = sub.add_parser(
+        "sweep", help="run a scenario over seeds and a grid of values on Ray (resumable)"
+    )
+    swp.add_argument("scenario", help="built-in name or path to a TOML file")
+    swp.add_argument(
+        "--seeds", required=True, help="START:STOP (STOP excluded) or a comma list, e.g. 0:100"
+    )
+    swp.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="a swept scenario value, e.g. --grid swarm.comm_range=3,5,8 (repeatable: product)",
+    )
+    swp.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a scenario value for every run (repeatable)",
+    )
+    swp.add_argument("--model", choices=MODELS, default="ideal", help="default: ideal")
+    swp.add_argument(
+        "--controller", choices=CONTROLLERS, default="lqr", help="physical model only; default: lqr"
+    )
+    swp.add_argument(
+        "--out", type=Path, help="sweep folder (default: sweep-NAME-MODEL in the current folder)"
+    )
+    swp.add_argument(
+        "--address",
+        help="join a running Ray cluster: auto, or HOST:PORT (default: start a local instance)",
+    )
+    swp.add_argument(
+        "--workers",
+        type=bounded(int, 1, 100000),
+        help="local instance: worker processes (default: one per core); "
+        "with --address: most runs in flight",
+    )
+    swp.add_argument(
+        "--force", action="store_true", help="start over: replace the --out folder's sweep"
+    )
     return parser
 
 
@@ -439,8 +484,39 @@ def _bench(args) -> int:
     return 0
 
 
+def _sweep(args) -> int:
+    from swarm_mj import sweeps
+
+    command = " ".join(["swarm-mj", *(sys.argv[1:] if args.argv is None else args.argv)])
+    try:
+        result = sweeps.sweep(
+            args.scenario,
+            seeds=args.seeds,
+            grid=args.grid,
+            model=args.model,
+            controller=args.controller,
+            overrides=args.set,
+            out=args.out,
+            address=args.address,
+            workers=args.workers,
+            force=args.force,
+            command=command,
+        )
+    except sweeps.SweepInterrupted as stop:
+        print(
+            f"swarm-mj: interrupted after {stop.done} of {stop.total} runs; they are in "
+            f"{stop.out / sweeps.TABLE_FILE}: run the same command again to finish",
+            file=sys.stderr,
+        )
+        return 130
+    print(result.summary, end="")
+    print(f"\n{sweeps.progress_note(result)}; summary {result.out / sweeps.SUMMARY_FILE}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    args.argv = argv
     commands = {
         "list": lambda a: _list(),
         "show": _show,
@@ -448,6 +524,7 @@ def main(argv: list[str] | None = None) -> int:
         "run": _run,
         "render": _render_saved,
         "bench": _bench,
+        "sweep": _sweep,
     }
     return guarded(commands[args.command], args)
 

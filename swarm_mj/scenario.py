@@ -9,6 +9,7 @@ and what is wrong.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import difflib
 import math
@@ -531,10 +532,26 @@ def load_scenario(
     `overrides` is a mapping {"swarm.agents": 6} or strings "swarm.agents=6"
     (the value is read as a TOML value, or as a plain string if it is not one).
     """
+    raw, label = read_scenario(name_or_path)
+    return build_scenario(raw, overrides, label)
+
+
+def read_scenario(name_or_path: str | Path) -> tuple[dict[str, Any], str]:
+    """The raw TOML table of a built-in name or a path, and the label its errors name."""
     path = resolve_path(name_or_path)
     raw = read_toml(path)
     # Absolute, so the same file gives the same resolved scenario however it is named.
     label = str(path.resolve()) if path.parent != scenarios_dir() else f"{path.stem} (built-in)"
+    return raw, label
+
+
+def build_scenario(
+    raw: Mapping[str, Any],
+    overrides: Mapping[str, Any] | Iterable[str] | None,
+    label: str,
+) -> Scenario:
+    """Override and validate a raw scenario table (left as it was)."""
+    raw = copy.deepcopy(dict(raw))
     apply_overrides(raw, parse_overrides(overrides), label)
     return from_dict(raw, source=label)
 

@@ -389,6 +389,58 @@ CASES = [
         ("bench", "--agents", "1,4"),
         ("--agents", "from 2 to 2048"),
     ),
+    Case("sweep-no-seeds", "sweep without --seeds", ("sweep", "formation-square"), ("--seeds",)),
+    Case(
+        "sweep-seeds-empty",
+        "an empty --seeds range",
+        ("sweep", "formation-square", "--seeds", "10:5"),
+        ("--seeds", "empty range"),
+    ),
+    Case(
+        "sweep-seeds-text",
+        "--seeds that is not a range or list",
+        ("sweep", "formation-square", "--seeds", "all"),
+        ("--seeds", "START:STOP"),
+    ),
+    Case(
+        "sweep-grid-no-equals",
+        "--grid without =",
+        ("sweep", "formation-square", "--seeds", "0:2", "--grid", "swarm.agents"),
+        ("--grid", "KEY=V1,V2"),
+    ),
+    Case(
+        "sweep-grid-unknown",
+        "--grid of an unknown key",
+        ("sweep", "formation-square", "--seeds", "0:2", "--grid", "swarm.comm_rang=3,5"),
+        ("swarm.comm_rang", "did you mean 'comm_range'"),
+    ),
+    Case(
+        "sweep-grid-bad-value",
+        "a --grid value out of range",
+        ("sweep", "formation-square", "--seeds", "0:2", "--grid", "swarm.agents=4,1"),
+        ("swarm.agents=1", ">= 2"),
+    ),
+    Case(
+        "sweep-grid-and-set",
+        "the same key in --grid and --set",
+        ("sweep", "formation-square", "--seeds", "0:2", "--grid", "swarm.agents=4,6")
+        + ("--set", "swarm.agents=5"),
+        ("swarm.agents", "--set"),
+    ),
+    Case(
+        "sweep-other-sweep",
+        "a sweep --out that holds another sweep",
+        ("sweep", "formation-square", "--seeds", "0:2", "--out", "old", "--model", "physical"),
+        ("old", "another model", "--force"),
+        {"old/sweep.json": '{"model": "ideal"}\n', "old/results.csv": "seed,status\n"},
+    ),
+    Case(
+        "sweep-out-not-a-sweep",
+        "a sweep --out that holds something else",
+        ("sweep", "formation-square", "--seeds", "0:2", "--out", "old"),
+        ("old", "does not hold a sweep"),
+        {"old/keep.txt": "results of an earlier run\n"},
+    ),
     Case(
         "render-not-a-run",
         "render of a folder that is not a run",
