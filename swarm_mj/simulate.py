@@ -321,6 +321,7 @@ def score(
         "iterations_completed": done,
         "formation_error": None if error is None else error.tolist(),
         "formation_error_final": None if error is None else float(error[-1]),
+        "formation_error_mean": None if error is None else float(error.mean()),
         "convergence_iteration": conv,
         "min_interagent_distance": float(m.min_pair_distance(pos, active).min()),
         "min_obstacle_distance": obst_min if np.isfinite(obst_min) else None,

@@ -14,13 +14,14 @@ import numpy as np
 MAIN = (
     ("convergence_iteration", "convergence iteration (converged runs)", "{:.1f}"),
     ("formation_error_final", "final formation error", "{:.3g}"),
+    ("formation_error_mean", "formation error, mean over the run", "{:.3g}"),
     ("min_interagent_distance", "minimum inter-agent distance (m)", "{:.3f}"),
     ("collisions", "collisions per run", "{:.2f}"),
     ("leader_tracking_rmse", "leader tracking RMSE (m)", "{:.3f}"),
     ("tracking_rmse", "physical tracking RMSE against the reference (m)", "{:.3f}"),
     ("wall_time_s", "wall time per run (s)", "{:.2f}"),
 )
-MAX_LINES = 8  # lines per panel before the other parameters are pooled
+MAX_LINES = 10  # lines per panel before the other parameters are pooled
 
 
 def stats(values: list[float]) -> dict[str, float] | None:
@@ -157,7 +158,9 @@ def write_figures(spec, rows: list[dict], out: Path) -> list[str]:
 
     from swarm_mj.sweeps import value_text
 
-    metrics = _present(rows)
+    # A metric that is zero to rounding in every run (no collisions; the ideal
+    # leader's tracking error) stays in the tables but gets no panel.
+    metrics = [m for m in _present(rows) if max(map(abs, _values(rows, m[0]))) > 1e-9]
     panels = [("success", "success rate (status ok)", "{:.0%}"), *metrics]
     names = []
     if not spec.grid:
@@ -193,17 +196,21 @@ def write_figures(spec, rows: list[dict], out: Path) -> list[str]:
                     )
                 _line(ax, x, values, key, metric, chosen, label, value_text)
             ax.set_title(title, fontsize=9)
+            if metric == "success":
+                ax.set_ylim(-0.05, 1.05)
             if numeric and min(values) > 0 and max(values) / min(values) >= 8:
                 ax.set_xscale("log", base=2)
             ax.set_xticks(x, [value_text(v) for v in values])
             ax.set_xlabel(key)
-        if len(combos) > 1 or pooled:
-            axes[0].legend(fontsize=7)
+        legend = len(combos) > 1 or pooled
+        if legend:
+            handles, labels = axes[0].get_legend_handles_labels()
+            fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 4), fontsize=8)
         name = f"{key}.png"
-        spread = "median, band 5th-95th percentile" + (
-            " (other parameters pooled)" if pooled else ""
-        )
-        _save(plt, fig, out / name, f"{spec.name}: against {key}; {spread}")
+        spread = "median, band 5th-95th percentile"
+        spread += " (other parameters pooled)" if pooled else ""
+        lines = -(-len(combos) // 4) if legend else 0
+        _save(plt, fig, out / name, f"{spec.name}: against {key}; {spread}", lines)
         names.append(name)
     return names
 
@@ -244,9 +251,10 @@ def _axes(plt, n: int):
     return fig, flat[:n]
 
 
-def _save(plt, fig, path: Path, title: str) -> None:
+def _save(plt, fig, path: Path, title: str, legend_lines: int = 0) -> None:
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    # Room at the bottom for the figure's legend, about 0.22 inch a line.
+    fig.tight_layout(rect=(0, 0.22 * legend_lines / fig.get_figheight(), 1, 1))
     tmp = path.with_name(f".{path.name}.tmp.png")
     fig.savefig(tmp, dpi=110)
     plt.close(fig)

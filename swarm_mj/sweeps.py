@@ -37,6 +37,7 @@ made absolute on the machine that starts the sweep.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import io
@@ -87,15 +88,6 @@ class SweepInterrupted(KeyboardInterrupt):
 # --- the table ---------------------------------------------------------------
 
 
-def _collisions(metrics: dict) -> int | None:
-    c = metrics.get("collisions")
-    return None if c is None else c["agent_agent"] + c["agent_obstacle"] + c["ground"]
-
-
-def _failure(key: str) -> Callable[[dict], Any]:
-    return lambda m: m.get(key) if m.get("status", "ok") != "ok" else None
-
-
 @dataclass(frozen=True)
 class Column:
     name: str
@@ -133,6 +125,7 @@ COLUMNS = (
     Column("iterations_completed", int),
     Column("convergence_iteration", int),
     Column("formation_error_final", float),
+    Column("formation_error_mean", float),
     Column("min_interagent_distance", float),
     Column("min_obstacle_clearance", float),
     Column("collisions", int, compute=_collisions),  # agent-agent, agent-obstacle and ground
@@ -740,7 +733,7 @@ def _execute(ray, spec: Sweep, todo: list[Run], table: Table, cpus: int, workers
     pending: dict[Any, Run] = {}
     queue = iter(todo)
     bar = Progress(len(todo), f"sweep {spec.name} ({spec.model})") if progress else None
-    done = 0
+    before = len(table.rows)
 
     def submit() -> None:
         for run in itertools.islice(queue, window - len(pending)):
@@ -748,43 +741,65 @@ def _execute(ray, spec: Sweep, todo: list[Run], table: Table, cpus: int, workers
             pending[ref] = run
 
     try:
-        _catch_stop_signals()
-        submit()
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
-            for ref in ready:
-                run = pending.pop(ref)
-                try:
-                    row = ray.get(ref)
-                except ray.exceptions.RayError as exc:  # the worker or node died
-                    row = {"status": "lost", "error": one_line(exc)}
-                table.append(spec.key(run), row)
-                done += 1
-                if bar is not None:
-                    bar.update(done)
-            submit()
+        with _stop_signals() as stop:
+            _wait_and_write(ray, pending, submit, table, spec, bar, stop)
     except KeyboardInterrupt:
-        for ref in pending:
-            ray.cancel(ref, force=True)
-        raise SweepInterrupted(done, len(todo), out) from None
+        # The tasks still in flight end with the driver (Ray kills what an owner
+        # that left had submitted), or with the local instance.
+        raise SweepInterrupted(len(table.rows) - before, len(todo), out) from None
     finally:
         if bar is not None:
             bar.close()
 
 
-def _catch_stop_signals() -> None:
-    """Ctrl-C and SIGTERM stop the sweep between rows. Ray's driver installs
-    its own SIGTERM handler (it prints a stack and kills the process), so ours
-    goes back on top once Ray is up; an ignored SIGINT (`nohup`, `&`) stays ignored."""
+def _wait_and_write(ray, pending: dict, submit, table: Table, spec: Sweep, bar, stop) -> None:
+    done = 0
+    submit()
+    while pending:
+        ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.2)
+        if stop.is_set():
+            raise KeyboardInterrupt
+        for ref in ready:
+            run = pending.pop(ref)
+            try:
+                row = ray.get(ref)
+            except ray.exceptions.RayError as exc:  # the worker or node died
+                row = {"status": "lost", "error": one_line(exc)}
+            table.append(spec.key(run), row)
+            done += 1
+            if bar is not None:
+                bar.update(done)
+        submit()
+
+
+@contextlib.contextmanager
+def _stop_signals():
+    """Ctrl-C and SIGTERM stop the sweep between rows: the handler only sets a
+    flag that the loop reads between its (short) waits, since an exception
+    raised inside one of Ray's calls can bring its core worker down. A second
+    Ctrl-C stops at once. Ray's driver installs its own SIGTERM handler (it
+    prints a stack and kills the process), so ours goes on top once Ray is up,
+    and the previous ones back after (Ray's, a C handler, as the default); an
+    ignored SIGINT (`nohup`, `&`) stays ignored. Yields the flag."""
+    flag = threading.Event()
     if threading.current_thread() is not threading.main_thread():
+        yield flag
         return
-    signal.signal(signal.SIGTERM, _stop)
-    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
 
+    def stop(signum, frame):
+        if flag.is_set():
+            raise KeyboardInterrupt
+        flag.set()
 
-def _stop(signum, frame):
-    raise KeyboardInterrupt
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    signal.signal(signal.SIGTERM, stop)
+    if before[signal.SIGINT] is not signal.SIG_IGN:
+        signal.signal(signal.SIGINT, stop)
+    try:
+        yield flag
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
 
 
 def progress_note(result: SweepResult) -> str:

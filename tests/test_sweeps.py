@@ -321,3 +321,27 @@ def test_rows_read_back_as_they_were_written(tmp_path):
     (back,) = sweeps.read_table(tmp_path / "t.csv")
     assert back == {"swarm.agents": 4, "seed": 3, **row}
     assert os.path.getsize(tmp_path / "t.csv") > 0
+
+
+@RAY
+def test_the_scalability_study_runs_its_grid(ray_local, tmp_path):
+    import importlib.util
+
+    path = Path(__file__).parents[1] / "scripts" / "scalability_study.py"
+    loaded = importlib.util.spec_from_file_location("scalability_study", path)
+    study = importlib.util.module_from_spec(loaded)
+    loaded.loader.exec_module(study)
+    out = tmp_path / "scal"
+    assert study.main(["--seeds", "0:1", "--only", "formation", "--out", str(out)]) == 0
+    rows = sweeps.read_table(out / "formation" / "results.csv")
+    assert len(rows) == len(study.SIZES) * len(study.RANGES) * len(study.METHODS)
+    cells = json.loads((out / "formation" / "sweep.json").read_text())["cells"]
+    sides = {c["swarm.agents"]: c["swarm.start_box"][1][0] * 2 for c in cells}
+    assert sides == {n: pytest.approx(2 * np.sqrt(n)) for n in study.SIZES}  # one density
+    assert "## formation" in (out / "README.md").read_text()
+    # The physical sweep's cells are valid too (checked without flying them).
+    scenario, model, grid, overrides, _ = study.STUDIES["physical"]
+    spec = sweeps.Sweep.create(
+        scenario, seeds=[0], grid=grid, model=model, overrides=overrides, derive=study.start_box
+    )
+    assert len(spec.scenarios) == len(study.PHYSICAL_SIZES) * len(study.METHODS)
