@@ -69,7 +69,7 @@ STUDIES = {
 }
 
 
-def readme(results: dict[str, sweeps.SweepResult], command: str, wall: float) -> str:
+def readme(summaries: dict[str, str], command: str, wall: float) -> str:
     lines = [
         "# Scalability: swarm size and communication range, both formation methods",
         "",
@@ -79,13 +79,13 @@ def readme(results: dict[str, sweeps.SweepResult], command: str, wall: float) ->
         "1-3 m up); the square is a grid of ceil(sqrt(N)) columns 2 m apart.",
         "",
     ]
-    for name, result in results.items():
-        text = result.summary
-        outcomes = text[
-            text.index("## Outcomes") : text.index("\n## ", text.index("## Outcomes") + 3)
-        ]
+    for name, text in summaries.items():
+        begin = text.index("## Outcomes")
+        end = text.find("\n## ", begin + 3)
+        outcomes = text[begin : end if end >= 0 else None]
+        runs = text.splitlines()[2].split(":")[0]  # "800 runs: 40 grid cells x 20 seeds ..."
         lines += [
-            f"## {name}: [{name}/summary.md]({name}/summary.md), {len(result.rows)} runs",
+            f"## {name}: [{name}/summary.md]({name}/summary.md), {runs}",
             "",
             outcomes.replace("## Outcomes", "").strip(),
             "",
@@ -131,7 +131,13 @@ def main(argv: list[str] | None = None) -> int:
     except ScenarioError as exc:
         print(f"scalability_study: error: {exc}", file=sys.stderr)
         return 2
-    (args.out / "README.md").write_text(readme(results, command, time.perf_counter() - start))
+    # Every sweep on disk, run now or by an earlier invocation (--only).
+    summaries = {
+        name: (args.out / name / "summary.md").read_text()
+        for name in STUDIES
+        if (args.out / name / "summary.md").is_file()
+    }
+    (args.out / "README.md").write_text(readme(summaries, command, time.perf_counter() - start))
     print(f"written to {args.out}/README.md")
     return 0
 

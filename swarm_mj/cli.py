@@ -509,6 +509,8 @@ def _sweep(args) -> int:
             file=sys.stderr,
         )
         return 130
+    for note in result.notes:
+        print(f"swarm-mj: note: {note}", file=sys.stderr)
     print(result.summary, end="")
     print(f"\n{sweeps.progress_note(result)}; summary {result.out / sweeps.SUMMARY_FILE}")
     return 0

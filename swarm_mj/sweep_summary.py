@@ -164,6 +164,8 @@ def write_figures(spec, rows: list[dict], out: Path) -> list[str]:
     panels = [("success", "success rate (status ok)", "{:.0%}"), *metrics]
     names = []
     if not spec.grid:
+        if not metrics:  # every run raised: nothing to draw
+            return []
         fig, axes = _axes(plt, len(metrics))
         for ax, (key, title, _) in zip(axes, metrics, strict=False):
             ax.hist(_values(rows, key), bins=20, color="tab:blue", alpha=0.8)
@@ -172,6 +174,8 @@ def write_figures(spec, rows: list[dict], out: Path) -> list[str]:
         _save(plt, fig, out / "metrics.png", f"{spec.name}: {len(rows)} seeds")
         return ["metrics.png"]
     for key, values in spec.grid.items():
+        if _numeric(values):
+            values = sorted(values)
         others = [k for k in spec.grid if k != key]
         combos = list(itertools.product(*(spec.grid[k] for k in others)))
         pooled = len(combos) > MAX_LINES

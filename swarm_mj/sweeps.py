@@ -289,16 +289,47 @@ def parse_grid(items: Mapping[str, Iterable[Any]] | Iterable[str] | None) -> dic
                 raise SweepError(f"--grid {item}: an empty value")
             pairs.append((key.strip(), [parse_value(t) for t in texts]))
     for key, values in pairs:
-        values = [values] if isinstance(values, str) else list(values)
+        values = [values] if isinstance(values, str) else [_plain(v) for v in values]
         if key in grid:
             raise SweepError(f"--grid {key}: given twice")
+        if key == "seed":
+            raise SweepError("--grid seed: the seeds are --seeds")
         if not values:
             raise SweepError(f"--grid {key}: no values")
-        texts = [value_text(v) for v in values]
-        if len(set(texts)) != len(texts):
-            raise SweepError(f"--grid {key}: a value is given twice")
+        for v in values:
+            try:
+                json.dumps(v, allow_nan=False)
+            except (TypeError, ValueError):
+                raise SweepError(
+                    f"--grid {key}: {v!r} is not a number, text, bool or list"
+                ) from None
+        for i, v in enumerate(values):
+            if any(_same(v, w) for w in values[:i]):
+                raise SweepError(f"--grid {key}: {value_text(v)} is given twice")
         grid[key] = values
     return grid
+
+
+def _plain(value: Any) -> Any:
+    """numpy scalars as Python numbers (np.float64(3.0) -> 3.0)."""
+    return value.item() if type(value).__module__ == "numpy" and hasattr(value, "item") else value
+
+
+def _same(a: Any, b: Any) -> bool:
+    """One value, however spelt: 3 and 3.0, [1, 2] and [1.0, 2.0] (not true and 1)."""
+    if isinstance(a, bool) or isinstance(b, bool):
+        return type(a) is type(b) and a == b
+    return a == b
+
+
+def same_spelling(grid: dict[str, list], earlier: Mapping[str, list]) -> dict[str, list]:
+    """`grid` with each value that equals one of an earlier invocation's written
+    as that one was (3 as 3.0), so that its runs are found in the table."""
+    out = {}
+    for key, values in grid.items():
+        before = earlier.get(key, [])
+        out[key] = [next((w for w in before if _same(v, w)), v) for v in values]
+    return out
 
 
 @dataclass(frozen=True)
@@ -346,6 +377,8 @@ class Sweep:
         for key in grid:
             if key in overrides:
                 raise SweepError(f"--grid {key}: also given with --set")
+        if "seed" in overrides:
+            raise SweepError("--set seed: the seeds are --seeds")
         spec = cls(
             str(scenario), raw, label, parse_seeds(seeds), grid, model, controller, overrides
         )
@@ -448,7 +481,7 @@ def _write_atomic(path: Path, text: str) -> None:
 
 def read_table(path: str | Path) -> list[dict[str, Any]]:
     """The rows of a sweep's results.csv, typed (None for empty cells). Grid
-    columns read as their TOML value (4, 2.5, true, "paper")."""
+    columns read as TOML values (4, 2.5, true, [1, 2]), else as text."""
     path = Path(path)
     kinds = {c.name: c.kind for c in COLUMNS}
     kinds["seed"] = int
@@ -475,10 +508,7 @@ class Table:
             _write_atomic(path, _csv_line(columns))
 
     def _load(self) -> None:
-        text = self.path.read_text()
-        if text and not text.endswith("\n"):  # a row cut by a crash: run it again
-            text = text[: text.rfind("\n") + 1]
-        lines = list(csv.reader(io.StringIO(text)))
+        lines = _complete_lines(self.path)
         if not lines or lines[0] != self.columns:
             raise SweepError(f"{self.path}: its columns are not this sweep's (use --force)")
         status = self.columns.index("status")
@@ -511,6 +541,19 @@ class Table:
         seen = set(wanted)
         self._rewrite(wanted + [k for k in self.rows if k not in seen])
 
+    def row(self, key: tuple[str, ...], grid_values: Mapping[str, Any]) -> dict[str, Any]:
+        """A row typed, its grid values the ones given (not read back from text)."""
+        cells = self.rows[key]
+        seed = self.columns.index("seed")
+        typed = {c.name: _read(t, c.kind) for c, t in zip(COLUMNS, cells[seed + 1 :], strict=True)}
+        return {**grid_values, "seed": int(cells[seed]), **typed}
+
+
+def _complete_lines(path: Path) -> list[list[str]]:
+    """The CSV's rows, without a last line cut by a crash (it has no newline)."""
+    text = path.read_text()
+    return list(csv.reader(io.StringIO(text[: text.rfind("\n") + 1])))
+
 
 def _csv_line(cells: list[str]) -> str:
     buf = io.StringIO()
@@ -524,43 +567,75 @@ _IDENTITY_WORDS = {
     "grid_keys": "set of --grid keys",
     "columns": "table layout (another swarm-mj version)",
 }
+# Files that do not make a folder someone else's: the CLI's traceback log.
+_OURS = {"error.log"}
 
 
-def prepare_out(out: Path, spec: Sweep, force: bool) -> dict[str, Any]:
-    """Check that `out` is new, or holds this sweep; returns the spec to save."""
+def read_saved_spec(out: Path) -> dict[str, Any] | None:
+    """The sweep.json in `out`, or None without one."""
+    saved = out / SPEC_FILE
+    if not saved.is_file():
+        return None
+    try:
+        old = json.loads(saved.read_text())
+    except ValueError:
+        old = None
+    if not isinstance(old, dict):
+        raise SweepError(f"{saved}: not a sweep specification (use --force)")
+    return old
+
+
+def prepare_out(out: Path, spec: Sweep, force: bool, old: dict | None) -> dict[str, Any]:
+    """Check that `out` is new, empty, or holds this sweep (`old`, its sweep.json);
+    returns the spec to save. With `force`, `out` must be empty or hold a sweep."""
     from swarm_mj.output import check_replaceable
 
-    saved = out / SPEC_FILE
     if out.exists() and not out.is_dir():
         raise SweepError(f"--out {out}: exists and is not a folder")
+    others = [p.name for p in out.iterdir() if p.name not in _OURS] if out.is_dir() else []
+    if old is None and others:
+        raise SweepError(f"--out {out}: a folder that does not hold a sweep (no {SPEC_FILE})")
     fresh = spec.to_json()
     fresh["invocations"] = []
     if force:
         if out.exists():
             check_replaceable(out)
         return fresh
-    if not saved.is_file():
-        if out.exists() and any(out.iterdir()):
-            raise SweepError(f"--out {out}: a folder that does not hold a sweep (no {SPEC_FILE})")
+    if old is None:
         return fresh
-    try:
-        old = json.loads(saved.read_text())
-    except ValueError:
-        raise SweepError(f"{saved}: not a sweep specification (use --force)") from None
     for key, value in spec.identity().items():
         if old.get(key) != json.loads(json.dumps(value)):
             what = _IDENTITY_WORDS.get(key, key)
             raise SweepError(
                 f"--out {out}: holds a sweep with another {what} (use another --out, or --force)"
             )
+    # A cell run before must be the same scenario now (a `derive` that changed).
+    before = {_cell_text(spec, c): c for c in old.get("cells", [])}
+    for cell in spec.cells:
+        earlier = before.get(_cell_text(spec, cell))
+        if earlier is not None and earlier != json.loads(json.dumps(cell)):
+            raise SweepError(
+                f"--out {out}: holds a sweep whose cell {_cell_text(spec, cell)} had other "
+                "derived values (use another --out, or --force)"
+            )
+    table = out / TABLE_FILE
+    if table.is_file():
+        lines = _complete_lines(table)
+        if not lines or lines[0] != spec.columns():
+            raise SweepError(f"{table}: its columns are not this sweep's (use --force)")
     fresh["invocations"] = old.get("invocations", [])
     return fresh
+
+
+def _cell_text(spec: Sweep, cell: Mapping[str, Any]) -> str:
+    return ", ".join(f"{k}={value_text(cell[k])}" for k in spec.grid) or "(no grid)"
 
 
 @dataclass
 class SweepResult:
     """What a sweep left: its folder, the rows of the runs it was asked for (in
-    grid-and-seed order), how many it ran now and how many it found done."""
+    grid-and-seed order), how many it ran now and how many it found done, and
+    notes (e.g. a table begun with other versions)."""
 
     out: Path
     rows: list[dict[str, Any]]
@@ -568,6 +643,7 @@ class SweepResult:
     skipped: int
     wall_time_s: float
     summary: str = ""
+    notes: list[str] = field(default_factory=list)
 
     @property
     def failed(self) -> int:
@@ -605,6 +681,13 @@ def sweep(
     a local instance with `workers` CPUs (default: all) and shuts it down after.
     """
     start = time.perf_counter()
+    if workers is not None and (isinstance(workers, bool) or workers < 1):
+        raise SweepError(f"--workers: expected a positive integer, got {workers!r}")
+    out = Path(out) if out is not None else default_out(scenario, model)
+    old = None if force else read_saved_spec(out)
+    grid = parse_grid(grid)
+    if old is not None and isinstance(old.get("grid"), dict):
+        grid = same_spelling(grid, old["grid"])
     spec = Sweep.create(
         scenario,
         seeds=seeds,
@@ -614,14 +697,20 @@ def sweep(
         overrides=overrides,
         derive=derive,
     )
-    if workers is not None and (isinstance(workers, bool) or workers < 1):
-        raise SweepError(f"--workers: expected a positive integer, got {workers!r}")
-    out = Path(out) if out is not None else default_out(scenario, model)
-    saved = prepare_out(out, spec, force)
+    if force and out.is_dir() and read_saved_spec(out) is None:
+        if [p for p in out.iterdir() if p.name not in _OURS]:
+            raise SweepError(f"--out {out}: --force replaces a sweep, and this folder holds none")
+    saved = prepare_out(out, spec, force, old)
     runs = spec.runs()
     keys = [spec.key(r) for r in runs]
-    existing = None if force or not (out / TABLE_FILE).is_file() else _peek(out / TABLE_FILE)
-    todo = [r for r, k in zip(runs, keys, strict=True) if existing is None or k not in existing]
+    existing = set() if force or not (out / TABLE_FILE).is_file() else _peek(out / TABLE_FILE)
+    todo = [r for r, k in zip(runs, keys, strict=True) if k not in existing]
+    notes = []
+    if old is not None and old.get("versions") != versions():
+        notes.append(
+            f"{out / TABLE_FILE}: begun with other versions ({_version_change(old)}); "
+            "its earlier rows may differ from what these would give"
+        )
     ray = _import_ray() if todo else None
     with _ray_session(ray, address, workers) as cpus:
         # Only now, with everything checked and Ray up, is the folder touched.
@@ -645,13 +734,15 @@ def sweep(
         todo = [r for r, k in zip(runs, keys, strict=True) if k not in table]
         if todo:
             (out / SUMMARY_FILE).unlink(missing_ok=True)  # stale until every run is done
-            _execute(ray, spec, todo, table, cpus, workers, out, progress)
+            _execute(ray, spec, todo, table, cpus, address, workers, out, progress)
         table.sort(keys)
-    rows = read_table(out / TABLE_FILE)
-    wanted = set(keys)
-    by_key = {spec_key(spec, r): r for r in rows}
-    rows = [by_key[k] for k in keys if k in by_key and k in wanted]
-    result = SweepResult(out, rows, len(todo), len(runs) - len(todo), time.perf_counter() - start)
+    rows = [
+        table.row(k, {g: spec.cells[r.cell][g] for g in spec.grid})
+        for r, k in zip(runs, keys, strict=True)
+        if k in table
+    ]
+    wall = time.perf_counter() - start
+    result = SweepResult(out, rows, len(todo), len(runs) - len(todo), wall, notes=notes)
     if summary:
         from swarm_mj.sweep_summary import write_summary
 
@@ -659,14 +750,15 @@ def sweep(
     return result
 
 
-def spec_key(spec: Sweep, row: dict[str, Any]) -> tuple[str, ...]:
-    return (*(value_text(row[k]) for k in spec.grid), str(row["seed"]))
+def _version_change(old: dict) -> str:
+    now, then = versions(), old.get("versions") or {}
+    changed = [f"{k} {then.get(k)} -> {v}" for k, v in now.items() if then.get(k) != v]
+    return ", ".join(changed)
 
 
 def _peek(path: Path) -> set[tuple[str, ...]]:
     """The run keys in a table, read without changing it (before the sweep starts)."""
-    text = path.read_text()
-    lines = list(csv.reader(io.StringIO(text[: text.rfind("\n") + 1])))
+    lines = _complete_lines(path)
     if not lines or "seed" not in lines[0] or "status" not in lines[0]:
         return set()
     seed, status = lines[0].index("seed"), lines[0].index("status")
@@ -683,6 +775,21 @@ def _import_ray():
     except ImportError:
         raise SweepError(f"sweeps run on Ray, which is not installed: {INSTALL_RAY}") from None
     return ray
+
+
+def _check_address(address: str) -> None:
+    """HOST:PORT must answer: Ray itself retries an unreachable one for minutes."""
+    import socket
+
+    host, sep, port = address.rpartition(":")
+    if not sep or "://" in address or not port.isdigit():
+        return  # "auto", ray://..., or something Ray will refuse itself
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=5).close()
+    except OSError as exc:
+        raise SweepError(
+            f"--address {address}: no Ray cluster answers there ({exc.strerror or exc})"
+        ) from None
 
 
 class _ray_session:
@@ -706,16 +813,21 @@ class _ray_session:
                 "include_dashboard": False,
             }
             if self.address is None:
-                # "local": a new instance, never a cluster someone started with `ray start`.
-                options.update(address="local", num_cpus=self.workers or os.cpu_count())
+                # "local": a new instance, never a cluster someone started with
+                # `ray start`; num_cpus None lets Ray count the CPUs this process may use.
+                options.update(address="local", num_cpus=self.workers)
                 options["object_store_memory"] = 256 * 1024**2  # rows are small
             else:
+                _check_address(self.address)
                 options["address"] = self.address
+            handlers = _signal_handlers()
             try:
                 ray.init(**options)
             except (ConnectionError, RuntimeError, ValueError) as exc:
                 where = f"--address {self.address}: " if self.address else ""
                 raise SweepError(f"{where}cannot start or join Ray: {one_line(exc)}") from None
+            finally:
+                _restore(handlers)  # ray.init's SIGTERM handler exits without a word
             self.started = True
         return max(int(ray.cluster_resources().get("CPU", 1)), 1)
 
@@ -724,12 +836,15 @@ class _ray_session:
             self.ray.shutdown()
 
 
-def _execute(ray, spec: Sweep, todo: list[Run], table: Table, cpus: int, workers, out, progress):
-    """Submit the runs as tasks, at most a few per CPU in flight, and append each
-    row as it arrives."""
+def _execute(
+    ray, spec: Sweep, todo: list[Run], table: Table, cpus, address, workers, out, progress
+):
+    """Submit the runs as tasks and append each row as it arrives. A local
+    instance gets two runs per CPU in flight, so that none waits for the
+    driver; on a cluster `workers`, when given, is the most in flight."""
     task = ray.remote(num_cpus=1, scheduling_strategy="SPREAD")(_remote_run)
     scenarios = [ray.put(s) for s in spec.scenarios]
-    window = 2 * (min(workers, cpus) if workers else cpus)
+    window = workers if address is not None and workers else 2 * cpus
     pending: dict[Any, Run] = {}
     queue = iter(todo)
     bar = Progress(len(todo), f"sweep {spec.name} ({spec.model})") if progress else None
@@ -757,19 +872,32 @@ def _wait_and_write(ray, pending: dict, submit, table: Table, spec: Sweep, bar, 
     submit()
     while pending:
         ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.2)
-        if stop.is_set():
-            raise KeyboardInterrupt
         for ref in ready:
             run = pending.pop(ref)
             try:
                 row = ray.get(ref)
+            except ray.exceptions.RayTaskError as exc:  # raised outside run_one: every time
+                row = {"status": "error", "error": one_line(exc.cause or exc)}
             except ray.exceptions.RayError as exc:  # the worker or node died
                 row = {"status": "lost", "error": one_line(exc)}
             table.append(spec.key(run), row)
             done += 1
             if bar is not None:
                 bar.update(done)
+        if stop.is_set():
+            raise KeyboardInterrupt
         submit()
+
+
+def _signal_handlers() -> dict | None:
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _restore(handlers: dict | None) -> None:
+    for sig, handler in (handlers or {}).items():
+        signal.signal(sig, signal.SIG_DFL if handler is None else handler)
 
 
 @contextlib.contextmanager
@@ -777,12 +905,11 @@ def _stop_signals():
     """Ctrl-C and SIGTERM stop the sweep between rows: the handler only sets a
     flag that the loop reads between its (short) waits, since an exception
     raised inside one of Ray's calls can bring its core worker down. A second
-    Ctrl-C stops at once. Ray's driver installs its own SIGTERM handler (it
-    prints a stack and kills the process), so ours goes on top once Ray is up,
-    and the previous ones back after (Ray's, a C handler, as the default); an
-    ignored SIGINT (`nohup`, `&`) stays ignored. Yields the flag."""
+    Ctrl-C stops at once. An ignored SIGINT (`nohup`, `&`) stays ignored; the
+    handlers from before come back after. Yields the flag."""
     flag = threading.Event()
-    if threading.current_thread() is not threading.main_thread():
+    handlers = _signal_handlers()
+    if handlers is None:
         yield flag
         return
 
@@ -791,15 +918,13 @@ def _stop_signals():
             raise KeyboardInterrupt
         flag.set()
 
-    before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     signal.signal(signal.SIGTERM, stop)
-    if before[signal.SIGINT] is not signal.SIG_IGN:
+    if handlers[signal.SIGINT] is not signal.SIG_IGN:
         signal.signal(signal.SIGINT, stop)
     try:
         yield flag
     finally:
-        for sig, handler in before.items():
-            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
+        _restore(handlers)
 
 
 def progress_note(result: SweepResult) -> str:

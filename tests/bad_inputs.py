@@ -442,6 +442,25 @@ CASES = [
         {"old/keep.txt": "results of an earlier run\n"},
     ),
     Case(
+        "sweep-force-not-a-sweep",
+        "sweep --force on a folder that holds no sweep",
+        ("sweep", "formation-square", "--seeds", "0:2", "--out", "old", "--force"),
+        ("old", "holds none"),
+        {"old/keep.txt": "results of an earlier run\n"},
+    ),
+    Case(
+        "sweep-grid-seed",
+        "seed as a --grid key",
+        ("sweep", "formation-square", "--seeds", "0:2", "--grid", "seed=1,2"),
+        ("--grid seed", "--seeds"),
+    ),
+    Case(
+        "sweep-address-unreachable",
+        "a --address where no cluster answers",
+        ("sweep", "formation-square", "--seeds", "0:2", "--address", "127.0.0.1:1"),
+        ("--address 127.0.0.1:1", "no Ray cluster answers"),
+    ),
+    Case(
         "render-not-a-run",
         "render of a folder that is not a run",
         ("render", "empty"),

@@ -3,7 +3,8 @@ calls give, failed runs are rows, an interrupted sweep finishes only what is
 missing, and the summary's statistics are numpy's.
 
 The tests that need Ray share one local instance (2 CPUs) started here, in one
-xdist worker (`--dist loadgroup`), so that two instances never share the 2 cores."""
+xdist worker (`--dist loadgroup`); only the interrupted CLI starts its own
+beside it, with one worker, as a user's command would."""
 
 from __future__ import annotations
 
@@ -139,7 +140,7 @@ def _rows_written(table: Path) -> int:
 @RAY
 def test_an_interrupted_sweep_runs_only_what_is_missing(ray_local, tmp_path):
     out = tmp_path / "i"
-    args = ["tracking-sinusoidal", "--seeds", "0:24", "--out", str(out)]
+    args = ["tracking-sinusoidal", "--seeds", "0:40", "--out", str(out)]
     # The CLI in its own process, with its own local Ray instance, stopped with
     # Ctrl-C once a few rows are in.
     proc = subprocess.Popen(
@@ -157,19 +158,19 @@ def test_an_interrupted_sweep_runs_only_what_is_missing(ray_local, tmp_path):
     assert proc.returncode == 130, err
     assert "run the same command again" in err and "Traceback" not in err
     first = _rows_written(out / "results.csv")
-    assert 3 <= first < 24
+    assert 3 <= first < 40
     assert not (out / "summary.md").exists()  # no summary of a sweep half done
 
-    again = sweeps.sweep("tracking-sinusoidal", seeds="0:24", out=out, progress=False)
-    assert (again.ran, again.skipped) == (24 - first, first)
-    assert [r["seed"] for r in again.rows] == list(range(24))
-    whole = sweeps.sweep("tracking-sinusoidal", seeds="0:24", out=tmp_path / "w", progress=False)
+    again = sweeps.sweep("tracking-sinusoidal", seeds="0:40", out=out, progress=False)
+    assert (again.ran, again.skipped) == (40 - first, first)
+    assert [r["seed"] for r in again.rows] == list(range(40))
+    whole = sweeps.sweep("tracking-sinusoidal", seeds="0:40", out=tmp_path / "w", progress=False)
     assert timeless(again.rows) == timeless(whole.rows)
     assert len(json.loads((out / "sweep.json").read_text())["invocations"]) == 2
 
     # Nothing left: no Ray, the summary is written again from the table.
-    third = sweeps.sweep("tracking-sinusoidal", seeds="0:24", out=out, progress=False)
-    assert (third.ran, third.skipped) == (0, 24)
+    third = sweeps.sweep("tracking-sinusoidal", seeds="0:40", out=out, progress=False)
+    assert (third.ran, third.skipped) == (0, 40)
 
 
 @RAY
@@ -201,6 +202,35 @@ def test_the_cli_prints_the_summary_and_a_rerun_starts_no_ray(ray_local, tmp_pat
     assert "# Sweep: aggregation (ideal)" in out and "4 runs (4 run now, 0 already done)" in out
     assert main(args) == 0
     assert "4 runs (0 run now, 4 already done)" in capsys.readouterr().out
+
+
+@RAY
+def test_grid_values_added_later_and_spelt_otherwise_run_only_what_is_new(ray_local, tmp_path):
+    out = tmp_path / "g"
+    first = sweeps.sweep(
+        "formation-square", seeds="0:2", grid=["swarm.comm_range=4,8"], out=out, progress=False
+    )
+    assert first.ran == 4
+    # 4.0 is the 4 run before; 6 is new. The table keeps 4's spelling.
+    grid = {"swarm.comm_range": [4.0, 6, 8]}
+    again = sweeps.sweep("formation-square", seeds="0:2", grid=grid, out=out, progress=False)
+    assert (again.ran, again.skipped) == (2, 4)
+    assert [r["swarm.comm_range"] for r in again.rows] == [4, 4, 6, 6, 8, 8]
+    assert "| 6 | 2 | 100% |" in again.summary
+    # A smaller request summarises only itself; the table keeps every row.
+    only = sweeps.sweep("formation-square", seeds=[1], grid=grid, out=out, progress=False)
+    assert only.ran == 0 and len(only.rows) == 3
+    assert len(sweeps.read_table(out / "results.csv")) == 6
+
+
+@RAY
+def test_a_sweep_whose_every_run_raised_still_has_a_summary(ray_local, tmp_path):
+    tiny = "swarm.start_box=[[0, 0, 1], [0.2, 0.2, 1.2]]"
+    done = sweeps.sweep(
+        "formation-square", seeds="0:3", overrides=[tiny], out=tmp_path / "e", progress=False
+    )
+    assert [r["status"] for r in done.rows] == ["error"] * 3
+    assert "| 3 | 0% |" in done.summary and not list((tmp_path / "e").glob("*.png"))
 
 
 def test_without_ray_the_command_says_how_to_install_it(tmp_path, monkeypatch, capsys):
