@@ -12,12 +12,13 @@ A sweep runs the product of the grid's values (each a dotted scenario key, as
 `--set` takes) and the seeds; each run is one Ray task that calls `simulate`
 and returns one row of scalar metrics. The sweep's folder holds
 
-    sweep.json    the specification: the scenario file's table, overrides, grid,
-                  seeds, model, controller, versions and the command of each invocation
-    results.csv   one row per run, appended as runs finish (COLUMNS below), sorted
-                  into grid-and-seed order when every run is done
-    summary.md    success rate and mean / median / 95th percentile of the main
-                  metrics per grid cell (swarm_mj/sweep_summary.py)
+    sweep.json    the specification: the scenario file's table, overrides, model,
+                  controller, versions, the last invocation's grid, seeds and cells,
+                  and every invocation's command, grid and seeds
+    results.csv   one row per run, appended as runs finish (COLUMNS below); when all
+                  are done the runs asked for first, in grid-and-seed order
+    summary.md    of the runs asked for: success rate and mean / median / 95th
+                  percentile of the main metrics per grid cell (swarm_mj/sweep_summary.py)
     <key>.png     one figure per swept parameter (metrics.png without a grid)
 
 A run that fails is a row with its status ("collision", "diverged", "error"
@@ -25,8 +26,8 @@ for an exception in the run, ...), never the end of the sweep. Running the same
 sweep again skips the runs already in the table, so an interrupted sweep
 finishes where it stopped; runs lost to the cluster (a worker or node that
 died) are rows with status "lost" and are run again. Seeds and grid values may
-be added to a sweep; its scenario, overrides, model, controller and grid keys
-may not.
+be added to a sweep (a value equal to an earlier one, 3 for 3.0, is that one);
+its scenario, overrides, model, controller, grid keys and derived values may not.
 
 Ray is an optional dependency: `pip install -e '.[ray]'`. Without `address`
 the sweep starts a local Ray instance with one worker per core (`workers`
