@@ -174,14 +174,13 @@ def write_figures(spec, rows: list[dict], out: Path) -> list[str]:
         _save(plt, fig, out / "metrics.png", f"{spec.name}: {len(rows)} seeds")
         return ["metrics.png"]
     for key, values in spec.grid.items():
-        if _numeric(values):
-            values = sorted(values)
+        numeric = _numeric(values)
+        values = sorted(values) if numeric else values
         others = [k for k in spec.grid if k != key]
         combos = list(itertools.product(*(spec.grid[k] for k in others)))
         pooled = len(combos) > MAX_LINES
         if pooled:
             combos = [None]
-        numeric = _numeric(values)
         x = np.asarray(values, float) if numeric else np.arange(len(values), dtype=float)
         fig, axes = _axes(plt, len(panels))
         for ax, (metric, title, _) in zip(axes, panels, strict=False):
