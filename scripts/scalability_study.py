@@ -83,9 +83,8 @@ def readme(summaries: dict[str, str], command: str, wall: float) -> str:
         begin = text.index("## Outcomes")
         end = text.find("\n## ", begin + 3)
         outcomes = text[begin : end if end >= 0 else None]
-        runs = text.splitlines()[2].split(":")[0]  # "800 runs: 40 grid cells x 20 seeds ..."
         lines += [
-            f"## {name}: [{name}/summary.md]({name}/summary.md), {runs}",
+            f"## {name}: [{name}/summary.md]({name}/summary.md)",
             "",
             outcomes.replace("## Outcomes", "").strip(),
             "",

@@ -512,16 +512,8 @@ class Table:
         lines = _complete_lines(self.path)
         if not lines or lines[0] != self.columns:
             raise SweepError(f"{self.path}: its columns are not this sweep's (use --force)")
-        status = self.columns.index("status")
-        width = len(self.columns)
-        for cells in lines[1:]:
-            if len(cells) == width and cells[status] not in RETRIED:
-                self.rows[self._key(cells)] = cells
+        self.rows = _done_rows(lines)
         self._rewrite(list(self.rows))  # drop cut and retried rows before appending
-
-    def _key(self, cells: list[str]) -> tuple[str, ...]:
-        seed = self.columns.index("seed")
-        return (*cells[:seed], cells[seed])
 
     def _rewrite(self, keys: list[tuple[str, ...]]) -> None:
         text = _csv_line(self.columns) + "".join(_csv_line(self.rows[k]) for k in keys)
@@ -554,6 +546,18 @@ def _complete_lines(path: Path) -> list[list[str]]:
     """The CSV's rows, without a last line cut by a crash (it has no newline)."""
     text = path.read_text()
     return list(csv.reader(io.StringIO(text[: text.rfind("\n") + 1])))
+
+
+def _done_rows(lines: list[list[str]]) -> dict[tuple[str, ...], list[str]]:
+    """The finished rows of a table (header first) by run key: whole, and not
+    of a status that is run again."""
+    header = lines[0]
+    seed, status = header.index("seed"), header.index("status")
+    return {
+        (*cells[:seed], cells[seed]): cells
+        for cells in lines[1:]
+        if len(cells) == len(header) and cells[status] not in RETRIED
+    }
 
 
 def _csv_line(cells: list[str]) -> str:
@@ -594,7 +598,9 @@ def prepare_out(out: Path, spec: Sweep, force: bool, old: dict | None) -> dict[s
     if out.exists() and not out.is_dir():
         raise SweepError(f"--out {out}: exists and is not a folder")
     others = [p.name for p in out.iterdir() if p.name not in _OURS] if out.is_dir() else []
-    if old is None and others:
+    if others and not (out / SPEC_FILE).is_file():
+        if force:
+            raise SweepError(f"--out {out}: --force replaces a sweep, and this folder holds none")
         raise SweepError(f"--out {out}: a folder that does not hold a sweep (no {SPEC_FILE})")
     fresh = spec.to_json()
     fresh["invocations"] = []
@@ -698,13 +704,14 @@ def sweep(
         overrides=overrides,
         derive=derive,
     )
-    if force and out.is_dir() and read_saved_spec(out) is None:
-        if [p for p in out.iterdir() if p.name not in _OURS]:
-            raise SweepError(f"--out {out}: --force replaces a sweep, and this folder holds none")
     saved = prepare_out(out, spec, force, old)
     runs = spec.runs()
     keys = [spec.key(r) for r in runs]
-    existing = set() if force or not (out / TABLE_FILE).is_file() else _peek(out / TABLE_FILE)
+    # The runs done, read without changing the table (prepare_out checked its header).
+    table_file = out / TABLE_FILE
+    existing = (
+        set() if force or not table_file.is_file() else _done_rows(_complete_lines(table_file))
+    )
     todo = [r for r, k in zip(runs, keys, strict=True) if k not in existing]
     notes = []
     if old is not None and old.get("versions") != versions():
@@ -755,19 +762,6 @@ def _version_change(old: dict) -> str:
     now, then = versions(), old.get("versions") or {}
     changed = [f"{k} {then.get(k)} -> {v}" for k, v in now.items() if then.get(k) != v]
     return ", ".join(changed)
-
-
-def _peek(path: Path) -> set[tuple[str, ...]]:
-    """The run keys in a table, read without changing it (before the sweep starts)."""
-    lines = _complete_lines(path)
-    if not lines or "seed" not in lines[0] or "status" not in lines[0]:
-        return set()
-    seed, status = lines[0].index("seed"), lines[0].index("status")
-    return {
-        (*cells[:seed], cells[seed])
-        for cells in lines[1:]
-        if len(cells) == len(lines[0]) and cells[status] not in RETRIED
-    }
 
 
 def _import_ray():
