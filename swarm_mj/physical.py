@@ -186,11 +186,16 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
     record_every = max(1, round(1.0 / (RECORD_HZ * dt)))
     record = IterationRecord(k_total, n, scenario.planner.dt, data.qpos[pos_idx])
     record_idx = np.c_[pos_idx, quat_idx]
-    states, state_t, state_err = [], [], []
+    # (qpos, time, tracking error) at RECORD_HZ, one tuple per sample: one
+    # append, so that Ctrl-C cannot land between the parts of a sample.
+    recorded = []
     contacts = _ContactCounter(scene, dt, steps)
     status = {"status": "ok"}
     done = 0
-    saved = (loop.accumulators(), contacts.checkpoint(), status)
+    # The last completed iteration and what was scored up to it, in one tuple
+    # (one store: Ctrl-C cannot fall between its parts); an interrupted run is
+    # scored on the iterations it completed.
+    saved = (done, loop.accumulators(), contacts.checkpoint(), status)
     warnings = data.warning.number  # a view: MuJoCo's counts as they change
     loop.bind(data.qpos, data.qvel, data.xfrc_applied, warnings)
     body_ids = scene.body_ids
@@ -217,9 +222,7 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
         if data.ncon or contacts.previous:
             contacts.update(data, step, live)
         if step % record_every == 0:
-            states.append(data.qpos[record_idx])
-            state_t.append(step * dt)
-            state_err.append(loop.error.copy())  # normed at the end
+            recorded.append((data.qpos[record_idx], step * dt, loop.error.copy()))
         return False
 
     # Faulty sensing runs per step in Python (the sensor model and the filter
@@ -237,9 +240,6 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
         for k in range(k_total):
             if progress is not None:
                 progress.update(k)
-            # Accumulators as they stood before this iteration: an interrupted
-            # run is scored on the iterations it completed.
-            saved = (loop.accumulators(), contacts.checkpoint(), status)
             position, velocity = measure()
             out = planner.step(position)
             record.step(k, out)
@@ -292,26 +292,25 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
                 break
             record.reached(k, data.qpos[pos_idx], planner.active)
             done = k + 1
+            saved = (done, loop.accumulators(), contacts.checkpoint(), status)
     except KeyboardInterrupt:
-        accumulators, checkpoint, failure = saved
+        done, accumulators, checkpoint, failure = saved
         loop.restore_accumulators(accumulators)
         contacts.restore(checkpoint)
         status = {"status": "interrupted", "iterations_completed": done}
         if failure["status"] != "ok":
             status["first_failure"] = failure
-        keep = np.asarray(state_t) <= done * scenario.planner.dt + 1e-9
-        states, state_t, state_err = (
-            [v for v, ok in zip(seq, keep, strict=True) if ok]
-            for seq in (states, state_t, state_err)
-        )
+        end = done * scenario.planner.dt + 1e-9
+        recorded = [sample for sample in recorded if sample[1] <= end]
     sq_err, samples, far = loop.accumulators()
     if progress is not None:
         progress.update(done)
 
     trajectory = record.as_dict(planner.slots, done)
-    trajectory["state_time_s"] = np.asarray(state_t)
-    trajectory["states"] = np.asarray(states).reshape(-1, n, 7)  # x y z qw qx qy qz, RECORD_HZ
-    errors = np.asarray(state_err).reshape(-1, n, 3)
+    trajectory["state_time_s"] = np.array([t for _, t, _ in recorded], dtype=float)
+    states = np.asarray([q for q, _, _ in recorded]).reshape(-1, n, 7)
+    trajectory["states"] = states  # x y z qw qx qy qz, RECORD_HZ
+    errors = np.asarray([e for _, _, e in recorded]).reshape(-1, n, 3)  # normed below
     trajectory["tracking_error"] = np.linalg.norm(errors, axis=2)  # m, from the reference
     extra = {
         "tracking_rmse": float(np.sqrt(sq_err / max(samples, 1))),

@@ -142,6 +142,29 @@ def test_an_interrupt_between_physics_steps_keeps_the_completed_iterations(monke
         assert m[key] == whole.metrics[key], key
 
 
+def test_an_interrupt_while_a_sample_is_recorded_keeps_every_sample_whole(monkeypatch):
+    # Ctrl-C is raised between any two bytecodes: here after the sample's
+    # position and time are read, while its tracking error is (CI met it so).
+    from swarm_mj import kernels
+
+    calls = {"n": 0}
+    error = kernels.FlightLoop.error
+
+    def interrupting(self):
+        calls["n"] += 1
+        if calls["n"] == 128:  # t = 2.56 s at 50 samples a second: in iteration 25
+            raise KeyboardInterrupt
+        return error.fget(self)
+
+    monkeypatch.setattr(kernels.FlightLoop, "error", property(interrupting))
+    with pytest.raises(Interrupted) as info:
+        swarm_mj.simulate("tracking-sinusoidal", model="physical")
+    m, t = info.value.result.metrics, info.value.result.trajectory
+    assert m["status"] == "interrupted" and m["iterations_completed"] == 25
+    assert len(t["state_time_s"]) == len(t["states"]) == len(t["tracking_error"]) == 125
+    assert t["state_time_s"][-1] <= 2.5 + 1e-9
+
+
 def test_an_interrupt_before_the_first_iteration_keeps_nothing(monkeypatch):
     _interrupt_at(monkeypatch, 0)
     with pytest.raises(Interrupted) as info:
