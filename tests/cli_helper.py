@@ -12,3 +12,22 @@ def cli(*args, cwd=None, timeout=600):
         cwd=cwd,
         timeout=timeout,
     )
+
+
+# A child started while SIGINT is ignored (tests run in the background, where
+# the shell ignores it) inherits that, and Ctrl-C would not reach it: this one
+# gets Python's own handler, as in a terminal.
+_CTRL_C_AS_IN_A_TERMINAL = (
+    "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+    "from swarm_mj.cli import main; sys.exit(main(sys.argv[1:]))"
+)
+
+
+def start_cli(*args):
+    """The command line started, not waited for: for a test that signals it."""
+    return subprocess.Popen(
+        [sys.executable, "-c", _CTRL_C_AS_IN_A_TERMINAL, *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )

@@ -2,12 +2,11 @@
 
 import json
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
+from cli_helper import start_cli
 
 import swarm_mj
 from swarm_mj.cli import main
@@ -189,13 +188,8 @@ def test_sigint_stops_a_physical_run_from_the_command_line(tmp_path):
     # the subprocess is flying, not compiling, when the signal comes.
     swarm_mj.simulate("formation-square", model="physical", overrides={"iterations": 1})
     out = tmp_path / "run"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "swarm_mj.cli", "run", "tracking-sinusoidal"]
-        + ["--model", "physical", "--out", str(out), "--set", "iterations=20000"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    args = ["tracking-sinusoidal", "--model", "physical", "--out", str(out)]
+    proc = start_cli("run", *args, "--set", "iterations=20000")
     time.sleep(8)  # set-up takes 2-3 s; the 20000 iterations a minute and more
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)

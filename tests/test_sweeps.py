@@ -12,13 +12,13 @@ import csv
 import json
 import os
 import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helper import start_cli
 
 import swarm_mj
 from swarm_mj import sweeps
@@ -143,19 +143,21 @@ def test_an_interrupted_sweep_runs_only_what_is_missing(ray_local, tmp_path):
     args = ["tracking-sinusoidal", "--seeds", "0:40", "--out", str(out)]
     # The CLI in its own process, with its own local Ray instance, stopped with
     # Ctrl-C once a few rows are in.
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "swarm_mj.cli", "sweep", *args, "--workers", "1"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    deadline = time.monotonic() + 120
-    while _rows_written(out / "results.csv") < 3 and proc.poll() is None:
-        assert time.monotonic() < deadline, "the sweep wrote no rows"
+    proc = start_cli("sweep", *args, "--workers", "1")
+    start = time.monotonic()
+    while (at_signal := _rows_written(out / "results.csv")) < 3 and proc.poll() is None:
+        assert time.monotonic() < start + 120, "the sweep wrote no rows"
         time.sleep(0.05)
+    waited = time.monotonic() - start
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    printed, err = proc.communicate(timeout=60)
+    # Once (1 in about 7 runs of the whole suite) this sweep ended with 0 as if
+    # it had never been signalled: what it had done, for the next time.
+    assert proc.returncode == 130, (
+        f"exit {proc.returncode}; {at_signal} rows at the signal, after {waited:.1f} s; "
+        f"{_rows_written(out / 'results.csv')} rows in the end; stderr {err[-400:]!r}; "
+        f"stdout {printed[-400:]!r}"
+    )
     assert "run the same command again" in err and "Traceback" not in err
     first = _rows_written(out / "results.csv")
     assert 3 <= first < 40
