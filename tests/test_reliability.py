@@ -190,7 +190,7 @@ def test_sigint_stops_a_physical_run_from_the_command_line(tmp_path):
     out = tmp_path / "run"
     args = ["tracking-sinusoidal", "--model", "physical", "--out", str(out)]
     proc = start_cli("run", *args, "--set", "iterations=20000")
-    time.sleep(8)  # set-up takes 2-3 s; the 20000 iterations a minute and more
+    time.sleep(8)  # set-up takes 2-3 s, the 20000 iterations (2000 s of flight) 20-25 s
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
