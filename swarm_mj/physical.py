@@ -308,8 +308,8 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
 
     trajectory = record.as_dict(planner.slots, done)
     trajectory["state_time_s"] = np.array([t for _, t, _ in recorded], dtype=float)
-    states = np.asarray([q for q, _, _ in recorded]).reshape(-1, n, 7)
-    trajectory["states"] = states  # x y z qw qx qy qz, RECORD_HZ
+    states = np.asarray([q for q, _, _ in recorded])
+    trajectory["states"] = states.reshape(-1, n, 7)  # x y z qw qx qy qz, RECORD_HZ
     errors = np.asarray([e for _, _, e in recorded]).reshape(-1, n, 3)  # normed below
     trajectory["tracking_error"] = np.linalg.norm(errors, axis=2)  # m, from the reference
     extra = {

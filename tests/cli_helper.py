@@ -14,9 +14,9 @@ def cli(*args, cwd=None, timeout=600):
     )
 
 
-# A child started while SIGINT is ignored (tests run in the background, where
-# the shell ignores it) inherits that, and Ctrl-C would not reach it: this one
-# gets Python's own handler, as in a terminal.
+# A child inherits an ignored SIGINT (a shell ignores it in its background
+# jobs), and Ctrl-C would then not reach it: this one gets Python's own
+# handler, as in a terminal, however the tests were started.
 _CTRL_C_AS_IN_A_TERMINAL = (
     "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
     "from swarm_mj.cli import main; sys.exit(main(sys.argv[1:]))"

@@ -151,8 +151,8 @@ def test_an_interrupted_sweep_runs_only_what_is_missing(ray_local, tmp_path):
     waited = time.monotonic() - start
     proc.send_signal(signal.SIGINT)
     printed, err = proc.communicate(timeout=60)
-    # Once (1 in about 7 runs of the whole suite) this sweep ended with 0 as if
-    # it had never been signalled: what it had done, for the next time.
+    # Once (in ten runs of the whole suite) this sweep ended with 0 as if it
+    # had never been signalled: what it had done, for the next time.
     assert proc.returncode == 130, (
         f"exit {proc.returncode}; {at_signal} rows at the signal, after {waited:.1f} s; "
         f"{_rows_written(out / 'results.csv')} rows in the end; stderr {err[-400:]!r}; "
