@@ -4,7 +4,7 @@ figure and report under one folder with an index.
     python scripts/demo.py --out results [--seeds 100] [--no-video] [--workers N]
 
 1. The paper's experiments (aggregation, formation, tracking, corridor; see
-   swarm_mj/experiments.py) in the ideal and the physical model with both
+   swarm_mj/studies/experiments.py) in the ideal and the physical model with both
    controllers on the scenario seeds: per scenario a comparison report,
    figures, metrics, trajectories, and a video of the LQR flight.
 2. The ideal (integrator) model with both formation methods on every built-in
@@ -30,12 +30,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import convergence_study  # noqa: E402
 
 import swarm_mj  # noqa: E402
-from swarm_mj import experiments  # noqa: E402
-from swarm_mj.compare import cell  # noqa: E402
-from swarm_mj.output import staged_folder  # noqa: E402
-from swarm_mj.physical import FAR_FROM_REFERENCE  # noqa: E402
-from swarm_mj.plots import plot_error_spread, plot_formation_error, plot_trajectories  # noqa: E402
-from swarm_mj.render import VideoOptions  # noqa: E402
+from swarm_mj.common.files import staged_folder  # noqa: E402
+from swarm_mj.outputs.plots import plot_error_spread, plot_formation_error, plot_trajectories  # noqa: E402
+from swarm_mj.outputs.render import VideoOptions  # noqa: E402
+from swarm_mj.sim.physical import FAR_FROM_REFERENCE  # noqa: E402
+from swarm_mj.studies import experiments  # noqa: E402
+from swarm_mj.studies.compare import cell  # noqa: E402
 
 # Playback speed of the demo's videos (simulated seconds per second of video):
 # about 10 s of video per scenario keeps `make demo` near 10 minutes on 2 cores.
@@ -189,7 +189,7 @@ def deviation_table(deviations: dict) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from swarm_mj.cli import Parser, bounded, check_out, guarded, non_negative_int, video_size
+    from swarm_mj.cli.main import Parser, bounded, check_out, guarded, non_negative_int, video_size
 
     parser = Parser(prog="scripts/demo.py", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("results"), help="default: results")

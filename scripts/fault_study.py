@@ -7,7 +7,7 @@ markdown table: status, formation error over the last quarter of the run,
 leader and vehicle tracking RMSE, share of samples more than 0.15 m from the
 reference, goal, the swarm's collisions, contacts of lost vehicles, and
 whether the communication graph stayed jointly connected. The acceptance
-criteria of `swarm_mj.flightcheck` are listed as failed where a case misses one.
+criteria of `swarm_mj.studies.flightcheck` are listed as failed where a case misses one.
 """
 
 from __future__ import annotations
@@ -49,8 +49,8 @@ CASES = [
 
 
 def run_case(case: tuple, controller: str) -> dict:
-    from swarm_mj.flightcheck import evaluate, flown_iterations
-    from swarm_mj.simulate import simulate
+    from swarm_mj.sim.simulate import simulate
+    from swarm_mj.studies.flightcheck import evaluate, flown_iterations
 
     scenario, label, faults = case
     m = simulate(
@@ -68,7 +68,7 @@ def run_case(case: tuple, controller: str) -> dict:
 
 
 def table(rows: list[dict]) -> str:
-    from swarm_mj.compare import cell
+    from swarm_mj.studies.compare import cell
 
     lines = [
         "| scenario | fault | controller | status | form. err. late | leader RMSE [m] "

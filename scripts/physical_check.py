@@ -1,6 +1,6 @@
 """Every built-in scenario flown by the physical model with each controller,
 checked against the physical layer's acceptance criteria (see
-swarm_mj/flightcheck.py: no contacts, formation error after convergence below
+swarm_mj/studies/flightcheck.py: no contacts, formation error after convergence below
 0.05, sinusoid leader RMSE below 0.10 m, goals reached, at most 5% of samples
 more than 0.15 m from the reference). Exits 1 if any run fails.
 
@@ -16,8 +16,8 @@ import json
 import sys
 
 from controllers import CONTROLLERS
-from swarm_mj.flightcheck import check
 from swarm_mj.scenario import ScenarioError, builtin_scenarios
+from swarm_mj.studies.flightcheck import check
 
 
 def _fmt(value, spec: str) -> str:

@@ -6,7 +6,7 @@ Random starts keep the same density at every size: the start box's side
 grows with sqrt(N) (2 m x sqrt(N) in x and y, 1 to 3 m up), so that a start
 connected at 3 m can be drawn for 64 agents. The square formation is, for N
 agents, a grid of ceil(sqrt(N)) columns 2 m apart. Three sweeps on Ray
-(swarm_mj/sweeps.py), each a folder with results.csv, summary.md and one
+(swarm_mj/studies/sweeps.py), each a folder with results.csv, summary.md and one
 figure per swept parameter:
 
     OUT/formation/  formation-square, 150 iterations: convergence iteration and
@@ -34,8 +34,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from swarm_mj import sweeps  # noqa: E402
 from swarm_mj.scenario import ScenarioError  # noqa: E402
+from swarm_mj.studies import sweeps  # noqa: E402
 
 SIZES = (4, 8, 16, 32, 64)
 RANGES = (3.0, 4.0, 6.0, 8.0)  # m; the grid's diagonal neighbours are 2.83 m apart

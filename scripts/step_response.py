@@ -16,8 +16,8 @@ import sys
 import numpy as np
 
 from controllers import CONTROLLERS
-from swarm_mj.flightcheck import fly, load, step_response
 from swarm_mj.planning.trajectories import trajectory_point
+from swarm_mj.studies.flightcheck import fly, load, step_response
 
 HOVER = np.array([0.0, 0.0, 1.0])
 

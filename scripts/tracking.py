@@ -8,10 +8,10 @@ metrics, trajectories and videos per scenario, and an index (README.md):
     python scripts/tracking.py [--out DIR] [--controller lqr|pid|both] [--seed N]
         [--no-video] [--size 1280x720] [--fps 30] [--speed X] [--help]
 
-See swarm_mj/experiments.py for the layout of the output.
+See swarm_mj/studies/experiments.py for the layout of the output.
 """
 
-from swarm_mj.experiments import main
+from swarm_mj.cli.experiments import main
 
 if __name__ == "__main__":
     raise SystemExit(main("tracking"))

@@ -15,12 +15,13 @@ import os
 # it is first imported, so this comes before anything that imports it.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from swarm_mj.common.version import __version__
 from swarm_mj.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
-from swarm_mj.simulate import Result, simulate
-from swarm_mj.sweeps import sweep
+from swarm_mj.sim.simulate import Result, simulate
+from swarm_mj.studies.sweeps import sweep
 
-__version__ = "0.1.0"
 __all__ = [
+    "__version__",
     "Result",
     "Scenario",
     "ScenarioError",

@@ -477,7 +477,7 @@ def _listing(folder: Path) -> dict[str, bytes]:
 def run_case(case: Case, folder: Path) -> tuple[int, str, str, bool]:
     """Run `swarm-mj ARGS` in-process in `folder`: (exit status, stdout, stderr,
     whether the folder is as it was)."""
-    from swarm_mj.cli import main
+    from swarm_mj.cli.main import main
 
     for name, content in case.files.items():
         path = folder / name

@@ -6,7 +6,7 @@ import sys
 
 def cli(*args, cwd=None, timeout=600):
     return subprocess.run(
-        [sys.executable, "-m", "swarm_mj.cli", *args],
+        [sys.executable, "-m", "swarm_mj.cli.main", *args],
         capture_output=True,
         text=True,
         cwd=cwd,
@@ -19,7 +19,7 @@ def cli(*args, cwd=None, timeout=600):
 # handler, as in a terminal, however the tests were started.
 _CTRL_C_AS_IN_A_TERMINAL = (
     "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
-    "from swarm_mj.cli import main; sys.exit(main(sys.argv[1:]))"
+    "from swarm_mj.cli.main import main; sys.exit(main(sys.argv[1:]))"
 )
 
 

@@ -5,8 +5,8 @@ import json
 import numpy as np
 
 import swarm_mj
-from swarm_mj import bench
-from swarm_mj.cli import main
+from swarm_mj.cli.main import main
+from swarm_mj.studies import bench
 
 
 def test_the_bench_swarm_hovers_in_its_formation():

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from cli_helper import cli as _cli
 
-from swarm_mj.compare import deviation, report_markdown
+from swarm_mj.studies.compare import deviation, report_markdown
 
 
 def _check_against_runs(tmp_path, scenario, iterations, controllers):

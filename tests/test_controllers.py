@@ -6,7 +6,7 @@ import pytest
 
 from controllers.mixer import mix
 from controllers.vehicle import VehicleError, load_vehicle, vehicle_params
-from swarm_mj.paths import vehicle_path
+from swarm_mj.common.paths import vehicle_path
 
 CF = load_vehicle(vehicle_path("crazyflie"))
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import imageio.v2 as imageio
 import pytest
 
-from swarm_mj.experiments import EXPERIMENTS, PAPER_SCENARIOS
+from swarm_mj.studies.experiments import EXPERIMENTS, PAPER_SCENARIOS
 
 ROOT = Path(__file__).resolve().parent.parent
 SMALL_VIDEO = ["--size", "64x48", "--fps", "5"]

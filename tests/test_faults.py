@@ -6,10 +6,10 @@ import pytest
 
 import swarm_mj
 from controllers.estimator import KalmanFilter
-from swarm_mj.faults import Sensor, Wind
-from swarm_mj.flightcheck import check
 from swarm_mj.planning.topology import JointConnectivity, adjacency, drop_links
 from swarm_mj.scenario import WindSpec
+from swarm_mj.sim.faults import Sensor, Wind
+from swarm_mj.studies.flightcheck import check
 
 # ----------------------------------------------------------------- fault models
 

@@ -7,9 +7,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from swarm_mj.flightcheck import fly, load, step_response
-from swarm_mj.paths import vehicle_path
+from swarm_mj.common.paths import vehicle_path
 from swarm_mj.planning.trajectories import trajectory_point
+from swarm_mj.studies.flightcheck import fly, load, step_response
 
 VEHICLES = ("crazyflie", "research_quad")
 CONTROLLERS = ("lqr", "pid")

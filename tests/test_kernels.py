@@ -1,4 +1,4 @@
-"""The compiled closed-loop step (swarm_mj/kernels.py) against the numpy modules it
+"""The compiled closed-loop step (swarm_mj/sim/kernels.py) against the numpy modules it
 transcribes: reference generator, LQR and PID laws, mixer, rotor wrench and lag,
 and the per-step scoring, over random states that drive every saturation."""
 
@@ -12,10 +12,10 @@ from controllers.lqr import design_lqr
 from controllers.pid import design_pid
 from controllers.reference import ReferenceGenerator, acceleration_limit
 from controllers.vehicle import vehicle_params
-from swarm_mj import kernels
-from swarm_mj.paths import vehicle_path
-from swarm_mj.physical import make_controller
-from swarm_mj.rotors import RotorForces, quat_to_mat
+from swarm_mj.common.paths import vehicle_path
+from swarm_mj.sim import kernels
+from swarm_mj.sim.physical import make_controller
+from swarm_mj.sim.rotors import RotorForces, quat_to_mat
 
 N = 6
 PERIOD, STEPS = 0.1, 50

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from controllers.lqr import design_lqr, rotation_vector
-from swarm_mj.paths import vehicle_path
+from swarm_mj.common.paths import vehicle_path
 
 MODEL = mujoco.MjModel.from_xml_path(str(vehicle_path("crazyflie")))
 DESIGN = design_lqr(MODEL)

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from swarm_mj.paths import models_dir
+from swarm_mj.common.paths import models_dir
 
 VEHICLES = [
     models_dir() / "crazyflie" / "cf2.xml",

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from swarm_mj.paths import models_dir, vehicle_path
+from swarm_mj.common.paths import models_dir, vehicle_path
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -56,7 +56,7 @@ def test_models_and_scenarios_found_from_an_installed_wheel(tmp_path):
     )
     assert install.returncode == 0, install.stderr[-2000:]
     code = (
-        "import swarm_mj, swarm_mj.paths as p;"
+        "import swarm_mj, swarm_mj.common.paths as p;"
         f"assert swarm_mj.__file__.startswith({str(target)!r}), swarm_mj.__file__;"
         f"assert str(p.models_dir()).startswith({str(target)!r}), p.models_dir();"
         "assert p.vehicle_path('crazyflie').is_file();"

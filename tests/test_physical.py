@@ -9,8 +9,8 @@ import pytest
 
 import swarm_mj
 from controllers import CONTROLLERS
-from swarm_mj.flightcheck import check
 from swarm_mj.scenario import builtin_scenarios
+from swarm_mj.studies.flightcheck import check
 
 
 def _free_of_contacts(m):
@@ -73,7 +73,7 @@ def test_cli_runs_the_physical_model():
         [
             sys.executable,
             "-m",
-            "swarm_mj.cli",
+            "swarm_mj.cli.main",
             "run",
             "formation-snake",
             "--model",
@@ -95,8 +95,8 @@ def test_cli_runs_the_physical_model():
 
 @pytest.mark.parametrize("path", ["compiled", "python"])
 def test_a_diverging_run_stops_and_says_so(monkeypatch, path):
-    from swarm_mj import kernels
-    from swarm_mj.kernels import FlightLoop
+    from swarm_mj.sim import kernels
+    from swarm_mj.sim.kernels import FlightLoop
 
     if path == "python":  # MuJoCo stepped from Python, one compiled call a step
         monkeypatch.setattr(kernels, "mj_step_address", lambda: None)
@@ -177,8 +177,8 @@ def _failure(state, n, reference=None):
     their references (default: where they are)."""
     from controllers.pid import design_pid
     from controllers.vehicle import load_vehicle
-    from swarm_mj.kernels import FlightLoop
-    from swarm_mj.paths import vehicle_path
+    from swarm_mj.common.paths import vehicle_path
+    from swarm_mj.sim.kernels import FlightLoop
 
     params = load_vehicle(vehicle_path("crazyflie"))
     start = state.qpos.reshape(n, 7)[:, :3].copy() if reference is None else reference
@@ -193,7 +193,7 @@ def _failure(state, n, reference=None):
 
 
 def test_a_flipped_or_runaway_vehicle_is_caught_at_the_step():
-    from swarm_mj.kernels import FLIPPED, OK, RUNAWAY
+    from swarm_mj.sim.kernels import FLIPPED, OK, RUNAWAY
 
     state = _FakeState(3)
     assert _failure(state, 3) == (OK, -1)
@@ -217,7 +217,7 @@ class _FakeContacts:
 
 
 def test_a_flickering_contact_counts_once():
-    from swarm_mj.physical import _ContactCounter
+    from swarm_mj.sim.physical import _ContactCounter
 
     scene = type(
         "S",
@@ -242,7 +242,7 @@ def test_a_flickering_contact_counts_once():
 
 
 def test_a_lost_vehicle_hitting_a_live_one_is_a_collision():
-    from swarm_mj.physical import _ContactCounter
+    from swarm_mj.sim.physical import _ContactCounter
 
     scene = type(
         "S",
@@ -285,8 +285,8 @@ def test_the_physics_scene_steps_as_the_full_one(vehicle):
     (its one sensor counts the contacts)."""
     import mujoco
 
-    from swarm_mj.paths import vehicle_path
-    from swarm_mj.scene import build_swarm_scene
+    from swarm_mj.common.paths import vehicle_path
+    from swarm_mj.sim.scene import build_swarm_scene
 
     start = np.array([[0.0, 0.0, 1.5], [1.0, 0.0, 1.5], [0.0, 1.0, 0.05]])  # one on the floor
     full = build_swarm_scene(vehicle_path(vehicle), start)
@@ -312,7 +312,7 @@ def test_the_physics_scene_steps_as_the_full_one(vehicle):
 
 
 def test_contacts_of_one_step_are_counted_once_each_in_mujocos_order():
-    from swarm_mj.physical import _ContactCounter
+    from swarm_mj.sim.physical import _ContactCounter
 
     scene = type(
         "S",

@@ -7,7 +7,7 @@ import pytest
 from controllers.lqr import design_lqr
 from controllers.pid import ERROR_LIMITS, LAG_SPEEDUP, PIDController, design_pid
 from controllers.vehicle import vehicle_params
-from swarm_mj.paths import vehicle_path
+from swarm_mj.common.paths import vehicle_path
 
 
 def _plant(vehicle):

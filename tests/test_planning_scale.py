@@ -8,11 +8,11 @@ import pytest
 from scipy.sparse import csr_array
 from scipy.sparse.csgraph import connected_components
 
-from swarm_mj.bench import hover_scenario
 from swarm_mj.planning import consensus, newton, repulsion, topology
 from swarm_mj.planning.formations import desired_distances, pattern_offsets
 from swarm_mj.planning.planner import Planner
 from swarm_mj.planning.topology import Graph, JointConnectivity
+from swarm_mj.studies.bench import hover_scenario
 
 REP = dict(gain=0.05, c_r=1.0, mu=2.0)
 

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from controllers.reference import REFERENCE_AUTHORITY, ReferenceGenerator, acceleration_limit
 from controllers.vehicle import load_vehicle
-from swarm_mj.paths import vehicle_path
+from swarm_mj.common.paths import vehicle_path
 
 PERIOD, DT = 0.1, 0.002
 STEPS = round(PERIOD / DT)

@@ -9,8 +9,8 @@ import pytest
 from cli_helper import start_cli
 
 import swarm_mj
-from swarm_mj.cli import main
-from swarm_mj.simulate import Interrupted, Result
+from swarm_mj.cli.main import main
+from swarm_mj.sim.simulate import Interrupted, Result
 
 TIMES = ("wall_time_s", "setup_time_s")
 
@@ -105,7 +105,7 @@ def test_an_interrupted_run_keeps_its_partial_trajectory(monkeypatch, model):
 def test_an_interrupt_between_physics_steps_keeps_the_completed_iterations(monkeypatch, path):
     import mujoco
 
-    from swarm_mj import kernels
+    from swarm_mj.sim import kernels
 
     at = 25 * 50 + 20  # 20 physics steps into iteration 25
     if path == "python":  # MuJoCo stepped from Python
@@ -144,7 +144,7 @@ def test_an_interrupt_between_physics_steps_keeps_the_completed_iterations(monke
 def test_an_interrupt_while_a_sample_is_recorded_keeps_every_sample_whole(monkeypatch):
     # Ctrl-C is raised between any two bytecodes: here after the sample's
     # position and time are read, while its tracking error is (CI met it so).
-    from swarm_mj import kernels
+    from swarm_mj.sim import kernels
 
     calls = {"n": 0}
     error = kernels.FlightLoop.error
@@ -200,7 +200,7 @@ def test_sigint_stops_a_physical_run_from_the_command_line(tmp_path):
 
 
 def test_an_internal_error_exits_1_and_logs_the_traceback_in_out(monkeypatch, tmp_path, capsys):
-    import swarm_mj.cli as cli
+    import swarm_mj.cli.main as cli
 
     def broken(*args, **kwargs):
         raise RuntimeError("something nobody expected")

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from controllers.vehicle import vehicle_params
-from swarm_mj.paths import vehicle_path
-from swarm_mj.rotors import RotorForces, quat_to_mat
-from swarm_mj.scene import build_swarm_scene
+from swarm_mj.common.paths import vehicle_path
+from swarm_mj.sim.rotors import RotorForces, quat_to_mat
+from swarm_mj.sim.scene import build_swarm_scene
 
 
 def test_quat_to_mat_matches_mujoco():

@@ -1,4 +1,4 @@
-"""Sweeps on Ray (swarm_mj/sweeps.py): the table holds what individual `simulate`
+"""Sweeps on Ray (swarm_mj/studies/sweeps.py): the table holds what individual `simulate`
 calls give, failed runs are rows, an interrupted sweep finishes only what is
 missing, and the summary's statistics are numpy's.
 
@@ -21,8 +21,8 @@ import pytest
 from cli_helper import start_cli
 
 import swarm_mj
-from swarm_mj import sweeps
-from swarm_mj.sweep_summary import stats, summary_markdown, write_figures
+from swarm_mj.studies import sweeps
+from swarm_mj.studies.sweep_summary import stats, summary_markdown, write_figures
 
 RAY = pytest.mark.xdist_group("ray")
 UNTIMED = {"wall_time_s", "node"}  # the only columns that differ between identical runs
@@ -195,7 +195,7 @@ def test_cut_and_lost_rows_are_run_again_and_seeds_can_be_added(ray_local, tmp_p
 
 @RAY
 def test_the_cli_prints_the_summary_and_a_rerun_starts_no_ray(ray_local, tmp_path, capsys):
-    from swarm_mj.cli import main
+    from swarm_mj.cli.main import main
 
     args = ["sweep", "aggregation", "--seeds", "0:2", "--grid", "swarm.agents=4,6"]
     args += ["--out", str(tmp_path / "a")]
@@ -236,7 +236,7 @@ def test_a_sweep_whose_every_run_raised_still_has_a_summary(ray_local, tmp_path)
 
 
 def test_without_ray_the_command_says_how_to_install_it(tmp_path, monkeypatch, capsys):
-    from swarm_mj.cli import main
+    from swarm_mj.cli.main import main
 
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray fails
     out = tmp_path / "x"

@@ -8,7 +8,7 @@ import sys
 import pytest
 
 import swarm_mj
-from swarm_mj import sweeps
+from swarm_mj.studies import sweeps
 
 
 @pytest.mark.xdist_group("ray")
@@ -24,7 +24,7 @@ def test_a_sweep_on_a_two_node_cluster(tmp_path):
         cluster.add_node(num_cpus=1)
         cluster.wait_for_nodes()
         out = tmp_path / "c"
-        command = [sys.executable, "-m", "swarm_mj.cli", "sweep", "formation-triangle"]
+        command = [sys.executable, "-m", "swarm_mj.cli.main", "sweep", "formation-triangle"]
         command += ["--seeds", "0:6", "--grid", "swarm.comm_range=5,8", "--out", str(out)]
         done = subprocess.run(
             [*command, "--address", cluster.address],

@@ -25,10 +25,10 @@ import mujoco
 import numpy as np
 
 from controllers.reference import ReferenceGenerator
-from swarm_mj.paths import vehicle_path
-from swarm_mj.rotors import quat_to_mat
+from swarm_mj.common.paths import vehicle_path
 from swarm_mj.scenario import load_scenario
-from swarm_mj.simulate import simulate
+from swarm_mj.sim.rotors import quat_to_mat
+from swarm_mj.sim.simulate import simulate
 
 FORMATION_LIMIT = 0.05  # formation error after convergence
 LEADER_LIMIT = 0.10  # m, leader tracking RMSE
@@ -117,7 +117,7 @@ def fly(model, controller, reference, seconds, design_model=None, period=0.1):
     dt = model.opt.timestep
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key("hover").id)
-    from swarm_mj.physical import make_controller
+    from swarm_mj.sim.physical import make_controller
 
     control = make_controller(controller, design_model or model, 1, dt)
     zero = np.zeros((1, 3))

@@ -3,7 +3,7 @@
 Each planner iteration reads the measured positions from MuJoCo (closed loop),
 produces waypoints under the speed bound, and the controller tracks the
 reference between them for one planner period at the physics rate: the
-compiled step of `swarm_mj.kernels` (reference, control law, mixer, rotor
+compiled step of `swarm_mj.sim.kernels` (reference, control law, mixer, rotor
 wrench and lag through `xfrc_applied`, scoring: the numpy modules
 transcribed, O(N)) and `mj_step`, a whole period in one compiled call
 (`kernels.fly`) unless the sensing is faulty. Collisions are
@@ -22,12 +22,12 @@ from controllers.mixer import mix
 from controllers.pid import PIDController, design_pid
 from controllers.reference import acceleration_limit
 from controllers.vehicle import VehicleError, vehicle_params
-from swarm_mj.faults import Sensor, Wind
-from swarm_mj.kernels import FLIPPED, OK, UNSTABLE, FlightLoop
-from swarm_mj.paths import vehicle_path
+from swarm_mj.common.paths import vehicle_path
 from swarm_mj.planning.planner import Planner
-from swarm_mj.record import IterationRecord
 from swarm_mj.scenario import Scenario, ScenarioError
+from swarm_mj.sim.faults import Sensor, Wind
+from swarm_mj.sim.kernels import FLIPPED, OK, UNSTABLE, FlightLoop
+from swarm_mj.sim.record import IterationRecord
 
 # Speed bound (m/s) for physical runs whose scenario sets none: the paper's
 # unbounded jumps cannot be flown; 1.5 m/s is above the tracking paths' peak speed (1.3).
@@ -92,14 +92,14 @@ def check_vehicle(scenario: Scenario) -> None:
 def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, progress=None):
     """Fly the scenario; returns (trajectory, planner, status, contacts, extra metrics).
 
-    `streams`: the run's random generators (`swarm_mj.simulate.random_streams`).
+    `streams`: the run's random generators (`swarm_mj.sim.streams.random_streams`).
     """
     import time
 
     import mujoco
 
-    from swarm_mj.scene import build_swarm_scene
-    from swarm_mj.simulate import STREAM_LEADER, STREAM_LINKS, STREAM_NOISE, STREAM_WIND
+    from swarm_mj.sim.scene import build_swarm_scene
+    from swarm_mj.sim.streams import STREAM_LEADER, STREAM_LINKS, STREAM_NOISE, STREAM_WIND
 
     t_setup = time.perf_counter()
 

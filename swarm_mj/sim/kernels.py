@@ -6,7 +6,7 @@ step is 10 us at N = 4: see docs/performance.md). So one compiled call per
 physics step does all of it for the whole swarm: the reference generator's
 step (controllers/reference.py), the scoring of the step just taken, the
 control law (controllers/lqr.py or controllers/pid.py), the mixer
-(controllers/mixer.py) and the rotors' wrench and lag (swarm_mj/rotors.py).
+(controllers/mixer.py) and the rotors' wrench and lag (swarm_mj/sim/rotors.py).
 
 The numpy modules stay the definitions, readable and tested against closed
 forms; this module is a transcription of them, line for line, and
@@ -56,7 +56,7 @@ ERROR = 42  # (3) position - reference after the last step
 LIVE = 45  # 1.0 for a vehicle in the swarm, 0.0 for a lost one (motors stopped)
 STATE_COLUMNS = 46
 
-# Entries of the run's scalars (the accumulators of `swarm_mj.physical`).
+# Entries of the run's scalars (the accumulators of `swarm_mj.sim.physical`).
 S_TIME = 0  # s, time along the path segment
 S_PID_STEPS = 1  # physics steps the PID has run (its position loop runs every few)
 S_FIRST = 2  # 1.0 before the controller's first step (no last gyro reading yet)
@@ -205,7 +205,7 @@ def _reference_step(st, i, c, t, work):
 
 @_inlined
 def _rotation(q, rot):
-    """quat_to_mat (swarm_mj/rotors.py) for one quaternion w, x, y, z."""
+    """quat_to_mat (swarm_mj/sim/rotors.py) for one quaternion w, x, y, z."""
     norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     w, x, y, z = q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm
     xx, yy, zz = x * x, y * y, z * z

@@ -3,8 +3,8 @@ measurement noise and delay, and wind.
 
 The others live where they act: link drops, blackouts and joint connectivity
 in the planning layer (`swarm_mj.planning.topology`), the leader's loss in the
-planner, a degraded motor in `swarm_mj.rotors`. Each fault draws from its own
-random stream (`swarm_mj.simulate.random_streams`), so switching one on never
+planner, a degraded motor in `swarm_mj.sim.rotors`. Each fault draws from its own
+random stream (`swarm_mj.sim.streams.random_streams`), so switching one on never
 changes the draws of another.
 """
 

@@ -10,27 +10,25 @@ from typing import Any
 
 import numpy as np
 
-from swarm_mj import metrics as m
-from swarm_mj.faults import Sensor
-from swarm_mj.output import staged_folder
-from swarm_mj.paths import vehicle_path
+from swarm_mj.common.files import staged_folder
+from swarm_mj.common.paths import vehicle_path
+from swarm_mj.common.progress import WORK, Progress
 from swarm_mj.planning.planner import Planner, obstacle_set
 from swarm_mj.planning.trajectories import duration
-from swarm_mj.progress import WORK, Progress
-from swarm_mj.record import IterationRecord
 from swarm_mj.scenario import Scenario, ScenarioError, WindSpec, load_scenario
-from swarm_mj.start import initial_positions
+from swarm_mj.sim import metrics as m
+from swarm_mj.sim.faults import Sensor
+from swarm_mj.sim.record import IterationRecord
+from swarm_mj.sim.start import initial_positions
+from swarm_mj.sim.streams import (
+    STREAM_LEADER,
+    STREAM_LINKS,
+    STREAM_NOISE,
+    STREAM_START,
+    random_streams,
+)
 
 MODELS = ("ideal", "physical")
-
-# Independent random streams, by purpose, so adding one never shifts another
-# (SeedSequence.spawn's i-th child does not depend on how many are spawned).
-STREAM_START, STREAM_LEADER, STREAM_LINKS, STREAM_NOISE, STREAM_WIND = range(5)
-_STREAMS = 5
-
-
-def random_streams(seed: int) -> list[np.random.Generator]:
-    return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(_STREAMS)]
 
 
 class Interrupted(KeyboardInterrupt):
@@ -50,10 +48,10 @@ def versions() -> dict[str, str]:
     import mujoco
     import scipy
 
-    import swarm_mj
+    from swarm_mj.common.version import __version__
 
     return {
-        "swarm_mj": swarm_mj.__version__,
+        "swarm_mj": __version__,
         "python": platform.python_version(),
         "numpy": np.__version__,
         "scipy": scipy.__version__,
@@ -111,7 +109,7 @@ class Result:
 
 
 def vehicle_radius(scenario: Scenario) -> float:
-    from swarm_mj.vehicle import collision_radius
+    from swarm_mj.sim.collision import collision_radius
 
     path = vehicle_path(scenario.swarm.vehicle)
     if not path.is_file():
@@ -166,7 +164,7 @@ def simulate(
 
     radius = vehicle_radius(scenario)
     if model == "physical":
-        from swarm_mj.physical import check_vehicle, physical_scenario
+        from swarm_mj.sim.physical import check_vehicle, physical_scenario
 
         check_vehicle(scenario)
 
@@ -183,7 +181,7 @@ def simulate(
         if model == "ideal":
             flight = run_ideal(scenario, x, streams, bar)
         else:
-            from swarm_mj.physical import run_physical
+            from swarm_mj.sim.physical import run_physical
 
             flight = run_physical(scenario, controller, x, streams, bar)
     finally:

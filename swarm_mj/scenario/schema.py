@@ -19,7 +19,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from swarm_mj.paths import scenarios_dir
+from swarm_mj.common.errors import ScenarioError
+from swarm_mj.common.paths import scenarios_dir
 from swarm_mj.planning.formations import PATTERNS
 from swarm_mj.planning.trajectories import TRAJECTORIES
 
@@ -29,10 +30,6 @@ METHODS = ("consensus", "paper")
 OBSTACLE_KINDS = ("box", "cylinder")
 
 Vec3 = tuple[float, float, float]
-
-
-class ScenarioError(ValueError):
-    """A scenario file, override or CLI value is invalid. The message is one line."""
 
 
 # --------------------------------------------------------------------------- dataclasses

@@ -9,7 +9,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from swarm_mj.scenario import ScenarioError
+from swarm_mj.common.errors import ScenarioError
 
 
 @contextmanager
@@ -53,3 +53,11 @@ def check_replaceable(out: str | Path) -> None:
     here = Path.cwd().resolve()
     if out == here or out in here.parents:
         raise ScenarioError(f"--out {out}: is the current folder or holds it; choose a new folder")
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write `text` to `path` through a temporary file beside it: a reader sees the
+    old content or the new, never part of it."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)

@@ -1,7 +1,7 @@
 """A small progress bar on stderr for long loops (shown only on a terminal and
 only once a loop has run for a moment, so short runs and logs stay clean).
 
-In a worker process (see swarm_mj/experiments.py) the bars do not draw: they
+In a worker process (see swarm_mj/studies/experiments.py) the bars do not draw: they
 add their progress to a counter shared with the parent, which draws one bar
 for all workers.
 """

@@ -1,12 +1,12 @@
 """The paper's experiments end to end, as the scripts in scripts/ run them.
 
 Each experiment runs its scenarios in the ideal model and the physical model
-(both controllers by default) on the same seed, through `swarm_mj.compare`,
+(both controllers by default) on the same seed, through `swarm_mj.studies.compare`,
 and writes under its output folder:
 
     OUT/README.md                  the experiment's index: numbers, links
     OUT/<figure>.png               the experiment's own figure (e.g. Fig. 2)
-    OUT/<scenario>/report.md       the comparison (see swarm_mj/compare.py)
+    OUT/<scenario>/report.md       the comparison (see swarm_mj/studies/compare.py)
     OUT/<scenario>/<run>/          metrics.json, trajectory.npz, trajectories.png,
                                    video.mp4 (the runs given a video)
 
@@ -16,7 +16,6 @@ core); every run is seeded, so the numbers do not depend on the order.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import time
@@ -74,63 +73,6 @@ EXPERIMENTS = {
 PAPER_SCENARIOS = tuple(s for e in EXPERIMENTS.values() for s in e.scenarios)
 
 
-def build_parser(experiment: Experiment, prog: str | None = None) -> argparse.ArgumentParser:
-    from swarm_mj.cli import Parser, add_video_arguments, bounded, non_negative_int
-
-    short = {s: s.split("-", 1)[-1] for s in experiment.scenarios}
-    parser = Parser(
-        prog=prog or f"scripts/{experiment.name}.py",
-        description=f"{experiment.title}: the ideal and the physical model on the same "
-        "seed, with videos, figures and a report per scenario. " + experiment.note,
-    )
-    parser.add_argument(
-        "--out",
-        type=Path,
-        default=Path("results") / experiment.name,
-        help=f"output folder (default: results/{experiment.name})",
-    )
-    parser.add_argument("--force", action="store_true", help="replace an existing --out folder")
-    if len(experiment.scenarios) > 1:
-        parser.add_argument(
-            "--only",
-            default=",".join(short.values()),
-            help=f"comma-separated subset of {', '.join(short.values())} (default: all)",
-        )
-    parser.add_argument("--seed", type=non_negative_int, help="replace the scenarios' seeds")
-    parser.add_argument(
-        "--controller",
-        choices=(*CONTROLLERS, "both"),
-        default="both",
-        help="physical model's controller(s); default: both",
-    )
-    default_iterations = experiment.iterations or "the scenario file's"
-    parser.add_argument(
-        "--iterations",
-        type=bounded(int, 1, 10**6),
-        help=f"planner iterations (default: {default_iterations}; after --set)",
-    )
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    parser.add_argument(
-        "--video-of",
-        help="runs given a video: comma-separated of ideal, physical-lqr, physical-pid, "
-        "or 'physical' (the first physical run, the default) or 'all'",
-    )
-    parser.add_argument(
-        "--workers",
-        type=non_negative_int,
-        default=0,
-        help="worker processes (default: one per core, at most one per scenario)",
-    )
-    add_video_arguments(
-        parser,
-        "render videos (default: on)",
-        video=True,
-        camera=experiment.camera,
-        speed=experiment.speed,
-    )
-    return parser
-
-
 @dataclass(frozen=True)
 class Task:
     """One scenario of an experiment, as a worker process runs it."""
@@ -147,7 +89,7 @@ class Task:
 def run_task(task: Task, progress: bool = False) -> dict:
     """Compare the scenario's models and write its folder; returns comparison.json's data.
     `progress`: progress bars of each run and render (on a terminal)."""
-    from swarm_mj.compare import compare
+    from swarm_mj.studies.compare import compare
 
     start = time.perf_counter()
     comparison = compare(
@@ -167,8 +109,8 @@ def run_task(task: Task, progress: bool = False) -> dict:
 
 def video_labels(spec: str, controllers: tuple[str, ...]) -> tuple[str, ...]:
     """Labels of the runs to render, from --video-of."""
-    from swarm_mj.compare import run_label
     from swarm_mj.scenario import ScenarioError
+    from swarm_mj.studies.compare import run_label
 
     labels = ("ideal", *(run_label("physical", c) for c in controllers))
     if spec == "all":
@@ -180,35 +122,6 @@ def video_labels(spec: str, controllers: tuple[str, ...]) -> tuple[str, ...]:
         if v not in labels:
             raise ScenarioError(f"--video-of: {v!r} is not one of {', '.join(labels)}")
     return wanted
-
-
-def tasks_from_args(experiment: Experiment, args, root: Path) -> list[Task]:
-    """The experiment's tasks from the script's flags, writing into `root`."""
-    from swarm_mj.cli import video_options
-    from swarm_mj.scenario import ScenarioError
-
-    names = list(experiment.scenarios)
-    if getattr(args, "only", None) is not None:
-        short = {s.split("-", 1)[-1]: s for s in experiment.scenarios}
-        chosen = [v.strip() for v in args.only.split(",") if v.strip()]
-        if not chosen:
-            raise ScenarioError(f"--only: no scenario named (one of {', '.join(short)})")
-        for v in chosen:
-            if v not in short:
-                raise ScenarioError(f"--only: {v!r} is not one of {', '.join(short)}")
-        names = [short[v] for v in chosen]
-    controllers = CONTROLLERS if args.controller == "both" else (args.controller,)
-    return make_tasks(
-        experiment,
-        root,
-        names=names,
-        controllers=controllers,
-        seed=args.seed,
-        iterations=args.iterations,
-        overrides=args.set,
-        videos=video_labels(args.video_of or "physical", controllers) if args.video else (),
-        video_options=video_options(args),
-    )
 
 
 def make_tasks(
@@ -248,7 +161,7 @@ def make_tasks(
 def check_tasks(tasks: list[Task]) -> None:
     """Load and validate every task's scenario (ScenarioError names what is wrong)."""
     from swarm_mj.scenario import load_scenario
-    from swarm_mj.simulate import vehicle_radius, with_seed
+    from swarm_mj.sim.simulate import vehicle_radius, with_seed
 
     for task in tasks:
         scenario = load_scenario(task.scenario, list(task.overrides))
@@ -259,8 +172,8 @@ def check_tasks(tasks: list[Task]) -> None:
 
 def task_work(task: Task) -> float:
     """The work of a task in `progress.WORK` units (its runs and its frames)."""
-    from swarm_mj.progress import WORK
-    from swarm_mj.render import frame_count
+    from swarm_mj.common.progress import WORK
+    from swarm_mj.outputs.render import frame_count
     from swarm_mj.scenario import load_scenario
 
     s = load_scenario(task.scenario, list(task.overrides))
@@ -280,7 +193,7 @@ def run_tasks(tasks: list[Task], workers: int = 0, *, label: str = "") -> list[d
     import sys
     from concurrent.futures import FIRST_COMPLETED, wait
 
-    from swarm_mj.progress import Progress
+    from swarm_mj.common.progress import Progress
 
     workers = workers or os.cpu_count() or 1
     workers = max(1, min(workers, len(tasks)))
@@ -334,7 +247,7 @@ def _init_worker(counter) -> None:
     removes the staging folder)."""
     import signal
 
-    from swarm_mj.progress import report_to
+    from swarm_mj.common.progress import report_to
 
     report_to(counter)
     signal.signal(signal.SIGINT, lambda signum, frame: os._exit(130))
@@ -349,7 +262,7 @@ def finish(experiment: Experiment, root: Path, results: list[dict], command: str
 
 
 def experiment_figures(experiment: Experiment, root: Path, results: list[dict]) -> list[str]:
-    from swarm_mj import plots
+    from swarm_mj.outputs import plots
 
     names = []
     curves, tracking = {}, {}
@@ -389,7 +302,7 @@ def _leader_error(run_folder: Path) -> np.ndarray:
 def index_markdown(
     experiment: Experiment, results: list[dict], figures: list[str], command: str
 ) -> str:
-    from swarm_mj.compare import cell
+    from swarm_mj.studies.compare import cell
 
     lines = [
         f"# {experiment.title}",
@@ -428,28 +341,3 @@ def index_markdown(
         lines += [f"![{key}]({name}/{fig})" for key, fig in data["figures"].items()]
         lines.append("")
     return "\n".join(lines)
-
-
-def main(name: str, argv: list[str] | None = None) -> int:
-    """The command line of scripts/<name>.py."""
-    import sys
-
-    from swarm_mj.cli import check_out, guarded
-    from swarm_mj.output import staged_folder
-
-    experiment = EXPERIMENTS[name]
-    args = build_parser(experiment).parse_args(argv)
-
-    def command(args) -> int:
-        check_out(args.out, args.force)
-        start = time.perf_counter()
-        check_tasks(tasks_from_args(experiment, args, args.out))  # before anything is written
-        with staged_folder(args.out, force=args.force) as root:
-            tasks = tasks_from_args(experiment, args, root)
-            results = run_tasks(tasks, args.workers)
-            shown = " ".join(sys.argv[1:] if argv is None else argv)
-            finish(experiment, root, results, f"python scripts/{name}.py {shown}".strip())
-        print(f"wrote {args.out}/README.md in {time.perf_counter() - start:.0f} s")
-        return 0
-
-    return guarded(command, args)

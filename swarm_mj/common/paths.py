@@ -23,7 +23,7 @@ def models_dir() -> Path:
 
 def scenarios_dir() -> Path:
     """The folder of built-in scenario TOML files."""
-    return Path(str(importlib.resources.files("swarm_mj.scenarios")))
+    return Path(str(importlib.resources.files("swarm_mj.scenario.builtins")))
 
 
 def vehicle_path(name_or_path: str) -> Path:

@@ -34,8 +34,8 @@ import traceback
 from pathlib import Path
 
 from controllers import CONTROLLERS
-from swarm_mj.output import check_replaceable, staged_folder
-from swarm_mj.render import CAMERAS, VideoOptions, video_name
+from swarm_mj.common.files import check_replaceable, staged_folder
+from swarm_mj.outputs.render import CAMERAS, VideoOptions, video_name
 from swarm_mj.scenario import (
     ScenarioError,
     builtin_scenarios,
@@ -43,7 +43,7 @@ from swarm_mj.scenario import (
     read_toml,
     resolve_path,
 )
-from swarm_mj.simulate import MODELS, Interrupted, simulate, status_detail
+from swarm_mj.sim.simulate import MODELS, Interrupted, simulate, status_detail
 
 EXIT_USER_ERROR = 2
 
@@ -393,7 +393,7 @@ def _keep_partial(result, args) -> int:
 
 
 def _render(result, path: Path, options: VideoOptions, label: str) -> None:
-    from swarm_mj.render import render_video
+    from swarm_mj.outputs.render import render_video
 
     start = time.perf_counter()
     frames = render_video(
@@ -408,7 +408,7 @@ def _render(result, path: Path, options: VideoOptions, label: str) -> None:
 
 
 def _render_saved(args) -> int:
-    from swarm_mj.simulate import Result
+    from swarm_mj.sim.simulate import Result
 
     if not args.video:
         raise ScenarioError("--no-video: render makes nothing but a video")
@@ -430,7 +430,7 @@ def _render_saved(args) -> int:
 
 
 def _compare(args) -> int:
-    from swarm_mj.compare import compare, report_markdown, run_label
+    from swarm_mj.studies.compare import compare, report_markdown, run_label
 
     out = args.out if args.out is not None else Path(f"compare-{Path(args.scenario).stem}")
     options = video_options(args)
@@ -455,7 +455,7 @@ def _compare(args) -> int:
 
 
 def _bench(args) -> int:
-    from swarm_mj import bench
+    from swarm_mj.studies import bench
 
     info = bench.machine()
     rows = []
@@ -485,7 +485,7 @@ def _bench(args) -> int:
 
 
 def _sweep(args) -> int:
-    from swarm_mj import sweeps
+    from swarm_mj.studies import sweeps
 
     command = " ".join(["swarm-mj", *(sys.argv[1:] if args.argv is None else args.argv)])
     try:

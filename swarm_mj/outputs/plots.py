@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
-from swarm_mj.simulate import Result  # noqa: E402
+from swarm_mj.sim.simulate import Result  # noqa: E402
 
 
 def _box_faces(center, size):

@@ -18,7 +18,7 @@ and returns one row of scalar metrics. The sweep's folder holds
     results.csv   one row per run, appended as runs finish (COLUMNS below); when all
                   are done the runs asked for first, in grid-and-seed order
     summary.md    of the runs asked for: success rate and mean / median / 95th
-                  percentile of the main metrics per grid cell (swarm_mj/sweep_summary.py)
+                  percentile of the main metrics per grid cell (swarm_mj/studies/sweep_summary.py)
     <key>.png     one figure per swept parameter (metrics.png without a grid)
 
 A run that fails is a row with its status ("collision", "diverged", "error"
@@ -44,7 +44,6 @@ import dataclasses
 import io
 import itertools
 import json
-import os
 import signal
 import threading
 import time
@@ -53,8 +52,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from swarm_mj.paths import vehicle_path
-from swarm_mj.progress import Progress
+from swarm_mj.common.files import check_replaceable, write_atomic
+from swarm_mj.common.paths import vehicle_path
+from swarm_mj.common.progress import Progress
 from swarm_mj.scenario import (
     Scenario,
     ScenarioError,
@@ -63,9 +63,10 @@ from swarm_mj.scenario import (
     parse_value,
     read_scenario,
 )
-from swarm_mj.simulate import MODELS, simulate, status_detail, vehicle_radius, versions
+from swarm_mj.sim.simulate import MODELS, simulate, status_detail, vehicle_radius, versions
+from swarm_mj.studies.sweep_summary import SUMMARY_FILE, TABLE_FILE, value_text, write_summary
 
-SPEC_FILE, TABLE_FILE, SUMMARY_FILE = "sweep.json", "results.csv", "summary.md"
+SPEC_FILE = "sweep.json"
 SPEC_FORMAT = 1
 INSTALL_RAY = "pip install -e '.[ray]' in a checkout, or pip install 'swarm-mj[ray]'"
 
@@ -203,17 +204,6 @@ def _read(text: str, kind: type) -> Any:
     if kind is str:
         return text
     return int(text) if kind is int else float(text)
-
-
-def value_text(value: Any) -> str:
-    """A grid value as its column shows it (and as a run's key holds it)."""
-    if isinstance(value, str):
-        return value
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int | float):
-        return repr(value)
-    return json.dumps(value, separators=(",", ":"))
 
 
 # --- the specification -------------------------------------------------------
@@ -400,7 +390,7 @@ class Sweep:
                 scenario = scenario.replace(swarm=swarm)
             vehicle_radius(scenario)
             if self.model == "physical":
-                from swarm_mj.physical import check_vehicle
+                from swarm_mj.sim.physical import check_vehicle
 
                 check_vehicle(scenario)
         except ScenarioError as exc:
@@ -474,12 +464,6 @@ def one_line(exc: BaseException) -> str:
 # --- the sweep's folder ------------------------------------------------------
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def read_table(path: str | Path) -> list[dict[str, Any]]:
     """The rows of a sweep's results.csv, typed (None for empty cells). Grid
     columns read as TOML values (4, 2.5, true, [1, 2]), else as text."""
@@ -506,7 +490,7 @@ class Table:
         if path.exists():
             self._load()
         else:
-            _write_atomic(path, _csv_line(columns))
+            write_atomic(path, _csv_line(columns))
 
     def _load(self) -> None:
         lines = _complete_lines(self.path)
@@ -517,7 +501,7 @@ class Table:
 
     def _rewrite(self, keys: list[tuple[str, ...]]) -> None:
         text = _csv_line(self.columns) + "".join(_csv_line(self.rows[k]) for k in keys)
-        _write_atomic(self.path, text)
+        write_atomic(self.path, text)
 
     def __contains__(self, key: tuple[str, ...]) -> bool:
         return key in self.rows
@@ -593,7 +577,6 @@ def read_saved_spec(out: Path) -> dict[str, Any] | None:
 def prepare_out(out: Path, spec: Sweep, force: bool, old: dict | None) -> dict[str, Any]:
     """Check that `out` is new, empty, or holds this sweep (`old`, its sweep.json);
     returns the spec to save. With `force`, `out` must be empty or hold a sweep."""
-    from swarm_mj.output import check_replaceable
 
     if out.exists() and not out.is_dir():
         raise SweepError(f"--out {out}: exists and is not a folder")
@@ -737,7 +720,7 @@ def sweep(
                 "to_run": len(todo),
             }
         )
-        _write_atomic(out / SPEC_FILE, json.dumps(saved, indent=1) + "\n")
+        write_atomic(out / SPEC_FILE, json.dumps(saved, indent=1) + "\n")
         table = Table(out / TABLE_FILE, spec.columns())
         todo = [r for r, k in zip(runs, keys, strict=True) if k not in table]
         if todo:
@@ -752,8 +735,6 @@ def sweep(
     wall = time.perf_counter() - start
     result = SweepResult(out, rows, len(todo), len(runs) - len(todo), wall, notes=notes)
     if summary:
-        from swarm_mj.sweep_summary import write_summary
-
         result.summary = write_summary(spec, rows, out)
     return result
 

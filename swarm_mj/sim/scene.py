@@ -5,7 +5,7 @@ floor, light and cameras.
 The vehicles' own rotor actuators are removed from the composed model: with
 four site-transmission actuators per vehicle, `mj_step` grows as O(N^2) (every
 site Jacobian spans all degrees of freedom), so the swarm's rotor forces go
-through `xfrc_applied` instead (see `swarm_mj/rotors.py`), with the same
+through `xfrc_applied` instead (see `swarm_mj/sim/rotors.py`), with the same
 per-rotor thrust, lag and yaw torque read from the vehicle's actuators.
 """
 
@@ -90,7 +90,7 @@ def build_swarm_scene(
         v.model = f"uav{i}"
         for element in v.find_all("actuator") + v.find_all("key") + v.find_all("sensor"):
             # Rotors act through xfrc_applied; keyframes are per vehicle; the
-            # vehicles' MJCF sensors are not read (swarm_mj.faults.Sensor models
+            # vehicles' MJCF sensors are not read (swarm_mj.sim.faults.Sensor models
             # sensing) and cost a pass of MuJoCo's per step.
             element.remove()
         for j in v.find_all("joint"):
@@ -116,7 +116,7 @@ def build_swarm_scene(
         frame.add("freejoint", name="root")
 
     # The number of contacts, as a sensor: sensordata is an array MuJoCo
-    # updates in place, which compiled code can watch (`swarm_mj.kernels.fly`).
+    # updates in place, which compiled code can watch (`swarm_mj.sim.kernels.fly`).
     arena.sensor.add("contact", name="contacts", data="found")
     xml = arena.to_xml_string()
     model = mujoco.MjModel.from_xml_string(xml, assets=arena.get_assets())

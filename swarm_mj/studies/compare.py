@@ -5,7 +5,7 @@
 
 The ideal model is run on the scenario *as flown*: with the speed bound the
 physical model applies when the file sets none (`planner.max_speed`, see
-swarm_mj/physical.py), so the deviation between them measures the vehicles and
+swarm_mj/sim/physical.py), so the deviation between them measures the vehicles and
 their controllers, not the bound.
 """
 
@@ -21,10 +21,10 @@ from typing import Any
 import numpy as np
 
 from controllers import CONTROLLERS
-from swarm_mj.output import staged_folder
-from swarm_mj.physical import FAR_FROM_REFERENCE, physical_defaults, physical_scenario
+from swarm_mj.common.files import staged_folder
 from swarm_mj.scenario import Scenario, ScenarioError, load_scenario
-from swarm_mj.simulate import Result, simulate, status_detail, with_seed
+from swarm_mj.sim.physical import FAR_FROM_REFERENCE, physical_defaults, physical_scenario
+from swarm_mj.sim.simulate import Result, simulate, status_detail, with_seed
 
 
 def run_label(model: str, controller: str | None = None) -> str:
@@ -142,8 +142,8 @@ class Comparison:
 
     def write_into(self, folder: Path, *, videos: dict, progress: bool = False) -> None:
         """As `write`, into an existing folder."""
-        from swarm_mj import plots
-        from swarm_mj.render import render_video, video_name
+        from swarm_mj.outputs import plots
+        from swarm_mj.outputs.render import render_video, video_name
 
         written: dict[str, list] = {}
         for label, r in self.runs.items():
@@ -171,7 +171,7 @@ class Comparison:
         (folder / "report.md").write_text(report_markdown(data))
 
     def figures(self, folder: Path) -> dict[str, str]:
-        from swarm_mj import plots
+        from swarm_mj.outputs import plots
 
         s = self.scenario
         out = {"trajectories": "trajectories.png"}

@@ -4,11 +4,28 @@ main metrics per grid cell (summary.md), and one figure per swept parameter."""
 from __future__ import annotations
 
 import itertools
+import json
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from swarm_mj.common.files import write_atomic
+
+TABLE_FILE, SUMMARY_FILE = "results.csv", "summary.md"  # in a sweep's folder
+
+
+def value_text(value: Any) -> str:
+    """A grid value as its column shows it (and as a run's key holds it)."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    return json.dumps(value, separators=(",", ":"))
+
 
 # The metrics summarised, when any run of the sweep has them.
 MAIN = (
@@ -43,7 +60,6 @@ def _values(rows: list[dict], key: str) -> list[float]:
 
 def _cells(spec, rows: list[dict]) -> list[tuple[dict[str, Any], list[dict]]]:
     """(grid values, rows) per cell, in the grid's order; empty cells left out."""
-    from swarm_mj.sweeps import value_text
 
     keys = list(spec.grid)
     groups: dict[tuple, list[dict]] = {}
@@ -67,7 +83,6 @@ def _present(rows: list[dict]) -> list[tuple[str, str, str]]:
 
 
 def summary_markdown(spec, rows: list[dict], figures: list[str]) -> str:
-    from swarm_mj.sweeps import TABLE_FILE, value_text
 
     keys = list(spec.grid)
     cells = _cells(spec, rows)
@@ -137,11 +152,10 @@ def _table_head(cols: list[str]) -> list[str]:
 
 def write_summary(spec, rows: list[dict], out: Path) -> str:
     """Write summary.md and the figures into `out`; returns the markdown."""
-    from swarm_mj.sweeps import SUMMARY_FILE, _write_atomic
 
     figures = write_figures(spec, rows, out) if rows else []
     text = summary_markdown(spec, rows, figures)
-    _write_atomic(out / SUMMARY_FILE, text)
+    write_atomic(out / SUMMARY_FILE, text)
     return text
 
 
@@ -155,8 +169,6 @@ def write_figures(spec, rows: list[dict], out: Path) -> list[str]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from swarm_mj.sweeps import value_text
 
     # A metric that is zero to rounding in every run (no collisions; the ideal
     # leader's tracking error) stays in the tables but gets no panel.

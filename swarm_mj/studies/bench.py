@@ -3,7 +3,7 @@
 For each swarm size N, on the same compiled swarm scene and physics step:
   (a) bare MuJoCo: `mj_step` with a constant hover force on every vehicle
       through `xfrc_applied`, no controller;
-  (b) the full closed loop of `swarm_mj.physical`: planner at its rate,
+  (b) the full closed loop of `swarm_mj.sim.physical`: planner at its rate,
       reference generator, controller, mixer, motor lag, contacts on, the
       swarm hovering in a grid formation;
   (c) the planning layer alone: one `Planner.step` for N agents.
@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from swarm_mj.paths import vehicle_path
+from swarm_mj.common.paths import vehicle_path
 from swarm_mj.scenario import Scenario, load_scenario
 
 SPACING = 1.0  # m between hovering vehicles: twice the safety distance
@@ -87,7 +87,7 @@ def bare_steps_per_second(scenario: Scenario, seconds: float) -> float:
     import mujoco
 
     from controllers.vehicle import load_vehicle
-    from swarm_mj.scene import build_swarm_scene
+    from swarm_mj.sim.scene import build_swarm_scene
 
     path = vehicle_path(scenario.swarm.vehicle)
     params = load_vehicle(path)
@@ -104,7 +104,7 @@ def bare_steps_per_second(scenario: Scenario, seconds: float) -> float:
 
 def loop_steps_per_second(scenario: Scenario, controller: str = "lqr") -> tuple[float, float]:
     """(physics steps per wall second of the closed loop, physics step s)."""
-    from swarm_mj.simulate import simulate
+    from swarm_mj.sim.simulate import simulate
 
     result = simulate(scenario, "physical", controller=controller)
     m = result.metrics

@@ -1,0 +1,53 @@
+"""Scenarios: the schema (frozen dataclasses), loading TOML files and overrides,
+the checks, and the built-in scenario files (`builtins/`). Imports `planning`
+and `common` only."""
+
+from swarm_mj.common.errors import ScenarioError
+from swarm_mj.scenario.schema import (
+    Blackout,
+    FaultSpec,
+    LeaderSpec,
+    MissionSpec,
+    MotorDegradation,
+    Obstacle,
+    PhysicsSpec,
+    PlannerSpec,
+    Scenario,
+    SwarmSpec,
+    WindSpec,
+    apply_overrides,
+    build_scenario,
+    builtin_scenarios,
+    from_dict,
+    load_scenario,
+    parse_overrides,
+    parse_value,
+    read_scenario,
+    read_toml,
+    resolve_path,
+)
+
+__all__ = [
+    "Blackout",
+    "FaultSpec",
+    "LeaderSpec",
+    "MissionSpec",
+    "MotorDegradation",
+    "Obstacle",
+    "PhysicsSpec",
+    "PlannerSpec",
+    "Scenario",
+    "ScenarioError",
+    "SwarmSpec",
+    "WindSpec",
+    "apply_overrides",
+    "build_scenario",
+    "builtin_scenarios",
+    "from_dict",
+    "load_scenario",
+    "parse_overrides",
+    "parse_value",
+    "read_scenario",
+    "read_toml",
+    "resolve_path",
+]

@@ -1,0 +1,14 @@
+"""A run's random streams, one per purpose, from its seed."""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Independent random streams, by purpose, so adding one never shifts another
+# (SeedSequence.spawn's i-th child does not depend on how many are spawned).
+STREAM_START, STREAM_LEADER, STREAM_LINKS, STREAM_NOISE, STREAM_WIND = range(5)
+_STREAMS = 5
+
+
+def random_streams(seed: int) -> list[np.random.Generator]:
+    return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(_STREAMS)]
