@@ -11,8 +11,8 @@ import pytest
 from cli_helper import cli as _cli
 
 import swarm_mj
-import swarm_mj.render as render
-from swarm_mj.render import (
+import swarm_mj.outputs.render as render
+from swarm_mj.outputs.render import (
     VideoOptions,
     _placed_shape,
     frame_iterations,
@@ -195,7 +195,12 @@ def _raw_frames(monkeypatch, tmp_path, run, options, fail=None, **kwargs):
 
 
 def _shared_memory():
-    return set(os.listdir("/dev/shm")) if os.path.isdir("/dev/shm") else set()
+    """This process's render blocks in /dev/shm (the folder is the machine's: other
+    test workers' renders come and go there)."""
+    if not os.path.isdir("/dev/shm"):
+        return set()
+    mine = f"{render.SHARED_MEMORY_PREFIX}{os.getpid()}_"
+    return {name for name in os.listdir("/dev/shm") if name.startswith(mine)}
 
 
 @pytest.mark.parametrize("model", ["ideal", "physical"])
@@ -214,10 +219,18 @@ def test_worker_processes_draw_the_frames_one_process_draws(monkeypatch, tmp_pat
     assert multiprocessing.active_children() == []
 
 
-def test_a_parallel_render_encodes_a_whole_video(tmp_path):
+def test_a_parallel_render_encodes_a_whole_video(monkeypatch, tmp_path):
     r = swarm_mj.simulate("formation-square", overrides={"iterations": 12})
     before = _shared_memory()
+    named, seen = render.shared_memory_name, []
+
+    def name():  # the block is named so that _shared_memory() sees it
+        seen.append(named())
+        return seen[-1]
+
+    monkeypatch.setattr(render, "shared_memory_name", name)
     count = render_video(r.scenario, r.trajectory, tmp_path / "v.mp4", SMALL, workers=3)
+    assert len(seen) == 1 and seen[0].startswith(f"{render.SHARED_MEMORY_PREFIX}{os.getpid()}_")
     assert count == len(_frames(tmp_path / "v.mp4")) == 13
     assert sorted(p.name for p in tmp_path.iterdir()) == ["v.mp4"]
     assert multiprocessing.active_children() == [] and _shared_memory() <= before
