@@ -15,8 +15,8 @@ import swarm_mj.outputs.render as render
 from swarm_mj.outputs.render import (
     VideoOptions,
     _placed_shape,
+    delivered_links,
     frame_iterations,
-    frame_links,
     frame_poses,
     frame_times,
     render_video,
@@ -129,15 +129,28 @@ def test_video_needs_an_out_folder(tmp_path):
 
 
 @pytest.mark.parametrize("model", ["ideal", "physical"])
-def test_links_drawn_are_the_planners_topology_even_when_the_leader_is_lost(model):
-    overrides = {"iterations": 30, "faults.leader_loss_iteration": 12, "swarm.comm_range": 3.0}
+def test_links_drawn_are_those_that_carried_messages(model):
+    """Dropped links and a blackout are missing from the drawing; a lost leader
+    has no links; the links drawn are within range."""
+    overrides = {
+        "iterations": 30,
+        "faults.leader_loss_iteration": 12,
+        "faults.link_drop_probability": 0.3,
+        "faults.blackout": [{"start": 20, "length": 3}],
+        "swarm.comm_range": 3.0,
+    }
     r = swarm_mj.simulate("formation-square", model, overrides=overrides)
     t = r.trajectory
-    counts = [len(frame_links(t["positions"], t["active"], 3.0, k)) for k in range(30)]
-    assert counts == t["links"].tolist()
+    drawn = delivered_links(t, 3.0)
+    in_range = delivered_links({k: v for k, v in t.items() if k != "delivered_links"}, 3.0)
+    assert [len(p) for p in drawn] == t["links_up"].tolist()
+    assert [len(p) for p in in_range] == t["links"].tolist()  # a record without them
+    assert any(len(d) < len(a) for d, a in zip(drawn, in_range, strict=True))  # drops seen
+    assert all(len(drawn[k]) == 0 for k in range(20, 23))  # the blackout
+    for d, a in zip(drawn, in_range, strict=True):
+        assert {tuple(p) for p in d.tolist()} <= {tuple(p) for p in a.tolist()}
     lost = int(np.flatnonzero(~t["active"][-1])[0])
-    assert all(lost not in pair for pair in frame_links(t["positions"], t["active"], 3.0, 12))
-    assert len(set(counts)) > 1  # the range makes the topology change
+    assert all(lost not in pair for k in range(13, 30) for pair in drawn[k].tolist())
 
 
 def test_video_flags_without_video_are_refused(tmp_path):

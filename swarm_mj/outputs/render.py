@@ -9,8 +9,8 @@ change the physics of a run. Each frame shows:
 - a coloured marker on each vehicle (a 9 cm Crazyflie is a few pixels across
   when the camera frames a 6 m swarm) and a fading trail behind it;
 - the leader in gold, the highlight moving when the lead switches;
-- the communication links of the topology in force at that iteration
-  (recomputed from the recorded positions exactly as the planner does);
+- the communication links that carried messages at that iteration (the
+  record's `delivered_links`: a dropped link or a blackout shows as missing);
 - the desired formation shape in light red, placed on the leader's target
   (hidden while the swarm flies single file);
 - the obstacles (scene geoms), and a caption with the iteration, time and leader.
@@ -240,6 +240,7 @@ class _Plan:
     start: np.ndarray  # (N, 3) x(0): the scene is composed there
     obstacles: tuple
     comm_range: float
+    links: list  # per iteration, (L, 2) the links that carried messages
     times: np.ndarray  # (F,) s
     poses: np.ndarray  # (F, N, 7)
     iters: np.ndarray  # (F,) the planner iteration in force
@@ -284,6 +285,7 @@ def _plan(scenario: Scenario, trajectory: dict, options: VideoOptions, label: st
         start=positions[0],
         obstacles=tuple(scenario.obstacles),
         comm_range=scenario.swarm.comm_range,
+        links=delivered_links(trajectory, scenario.swarm.comm_range),
         times=times,
         poses=poses,
         iters=iters,
@@ -372,7 +374,7 @@ class _Painter:
         size = 0.012 * plan.distance[f]  # markers keep their size on screen
         trail = plan.poses[max(0, f - self.trail_len) : f + 1, :, :3]
         _add_trails(scn, trail, self.colors, live, size)
-        for a, b in frame_links(plan.positions, plan.active, plan.comm_range, k):
+        for a, b in plan.links[min(k, len(plan.links) - 1)]:
             _add(scn, mujoco.mjtGeom.mjGEOM_LINE, LINK_RGBA, a=xyz[a], b=xyz[b], width=2.0)
         if plan.shape_edges is not None and not plan.single_file[k]:
             shape = _placed_shape(
@@ -626,14 +628,22 @@ def _render_worker(plan: _Plan, block_name: str, shape: tuple, threads: str, con
             painter.close()
 
 
-def frame_links(positions: np.ndarray, active: np.ndarray, comm_range: float, k: int):
-    """The communication links (i, j), i < j, of the topology at iteration k:
-    the disk graph of the measured x(k) over the vehicles in the plan, as the
-    planner computes it (a vehicle lost at k has none)."""
-    live = active[min(k + 1, len(active) - 1)]
-    adj = adjacency(positions[k], comm_range, live)
-    iu, ju = np.nonzero(np.triu(adj))
-    return list(zip(iu.tolist(), ju.tolist(), strict=True))
+def delivered_links(trajectory: dict, comm_range: float) -> list[np.ndarray]:
+    """Per planner iteration, the links (i, j), i < j, that carried messages
+    (after link drops and blackouts), from the record. A record saved before
+    swarm-mj kept them has only their count: its links are the disk graph of
+    the measured x(k), as the planner computed it before any drop."""
+    counts = np.asarray(trajectory["links_up"], dtype=np.int64)
+    if "delivered_links" in trajectory:
+        pairs = np.asarray(trajectory["delivered_links"], dtype=np.int64).reshape(-1, 2)
+        return np.split(pairs, np.cumsum(counts)[:-1]) if counts.size else []
+    positions, active = trajectory["positions"], trajectory["active"]
+    out = []
+    for k in range(counts.size):
+        live = active[min(k + 1, len(active) - 1)]
+        iu, ju = np.nonzero(np.triu(adjacency(positions[k], comm_range, live)))
+        out.append(np.stack([iu, ju], axis=1))
+    return out
 
 
 def _shape_edges(slots: np.ndarray, spacing: float, formation: str):

@@ -51,6 +51,8 @@ class PlannerStep:
     connected: bool  # the graph of active agents within range at k is connected
     single_file: bool  # the time-varying single-file pattern was in force
     links_up: int = -1  # links that carried messages (after link drops and blackouts)
+    # (links_up, 2) the agents (i < j) of each link that carried messages, in order.
+    delivered: np.ndarray | None = None
     # The union of the graphs over the last faults.connectivity_horizon
     # iterations is connected (None until that many iterations have passed).
     jointly_connected: bool | None = None
@@ -353,6 +355,7 @@ class Planner:
             connected=connected,
             single_file=self.single_file,
             links_up=adj.links,
+            delivered=np.stack([adj.src, adj.dst], axis=1)[adj.src < adj.dst],
             jointly_connected=self.joint.update(
                 k, adj, self.active, connected=connected if adj is in_range else None
             ),

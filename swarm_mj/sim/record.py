@@ -21,6 +21,7 @@ class IterationRecord:
         self.links = np.empty(iterations, dtype=np.int64)
         self.single_file = np.empty(iterations, dtype=bool)
         self.links_up = np.empty(iterations, dtype=np.int64)
+        self.delivered: list[np.ndarray] = []  # per iteration, (links_up, 2) agent pairs
         # False where the union graph over the connectivity horizon was disconnected.
         self.jointly_connected = np.empty(iterations, dtype=bool)
         self.positions[0] = x0
@@ -35,6 +36,8 @@ class IterationRecord:
             out.single_file,
         )
         self.links_up[k] = out.links_up
+        pairs = () if out.delivered is None else out.delivered
+        self.delivered.append(np.asarray(pairs, dtype=np.int32).reshape(-1, 2))
         self.jointly_connected[k] = out.jointly_connected is not False
 
     def reached(self, k: int, positions: np.ndarray, active: np.ndarray) -> None:
@@ -56,6 +59,9 @@ class IterationRecord:
             self.jointly_connected,
         ):
             arr[k + 1 :] = arr[k]
+        held = self.delivered[k]
+        self.delivered[k + 1 :] = []
+        self.delivered += [held] * (self.waypoints.shape[0] - k - 1)
 
     def as_dict(self, slots: np.ndarray, iterations: int | None = None) -> dict[str, np.ndarray]:
         """The arrays; `iterations`: only the first ones (a run stopped early)."""
@@ -70,10 +76,14 @@ class IterationRecord:
             "jointly_connected": self.jointly_connected,
             "single_file": self.single_file,
         }
+        pairs = self.delivered[:k]
         return {
             "time_s": np.arange(k + 1) * self.dt,
             "positions": self.positions[: k + 1],
             "active": self.active[: k + 1],
             **{key: value[:k] for key, value in per_iteration.items()},
+            # The links that carried messages, iteration after iteration:
+            # iteration k's are the links_up[k] rows after those of iterations < k.
+            "delivered_links": np.concatenate(pairs) if pairs else np.zeros((0, 2), np.int32),
             "slots": slots,
         }
