@@ -23,10 +23,11 @@ _CTRL_C_AS_IN_A_TERMINAL = (
 )
 
 
-def start_cli(*args):
-    """The command line started, not waited for: for a test that signals it."""
+def start_cli(*args, before: str = ""):
+    """The command line started, not waited for: for a test that signals it.
+    `before` is Python the child runs first (a test's hook into the command)."""
     return subprocess.Popen(
-        [sys.executable, "-c", _CTRL_C_AS_IN_A_TERMINAL, *args],
+        [sys.executable, "-c", f"{before}\n{_CTRL_C_AS_IN_A_TERMINAL}", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

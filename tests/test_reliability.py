@@ -183,19 +183,35 @@ def test_ctrl_c_in_run_writes_the_partial_run_and_exits_130(monkeypatch, tmp_pat
     assert [p.name for p in tmp_path.iterdir()] == ["run"]  # no temporary folder left
 
 
+# Run in the signalled CLI's process before the command: once iteration 5 is
+# recorded, a file says so. A fixed sleep raced the set-up (about 8 s on a
+# loaded machine), and a Ctrl-C before the first iteration leaves no run to save.
+_MARK_ITERATION_5 = """
+import pathlib, sys
+import swarm_mj.sim.record as record
+_reached = record.IterationRecord.reached
+def _marked(self, k, positions, active):
+    _reached(self, k, positions, active)
+    if k == 5:
+        pathlib.Path({mark!r}).write_text("5")
+record.IterationRecord.reached = _marked
+"""
+
+
 def test_sigint_stops_a_physical_run_from_the_command_line(tmp_path):
-    # Compile the closed loop's step here first (numba caches it on disk), so
-    # the subprocess is flying, not compiling, when the signal comes.
-    swarm_mj.simulate("formation-square", model="physical", overrides={"iterations": 1})
-    out = tmp_path / "run"
+    out, mark = tmp_path / "run", tmp_path / "flying"
     args = ["tracking-sinusoidal", "--model", "physical", "--out", str(out)]
-    proc = start_cli("run", *args, "--set", "iterations=20000")
-    time.sleep(8)  # set-up takes 2-3 s, the 20000 iterations (2000 s of flight) 20-25 s
+    before = _MARK_ITERATION_5.format(mark=str(mark))
+    proc = start_cli("run", *args, "--set", "iterations=20000", before=before)
+    start = time.monotonic()
+    while not mark.exists() and proc.poll() is None:  # 20000 iterations: 2000 s of flight
+        assert time.monotonic() < start + 300, "the run did not reach iteration 5"
+        time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     m = json.loads((out / "metrics.json").read_text())
-    assert m["status"] == "interrupted" and 0 < m["iterations_completed"] < 20000
+    assert m["status"] == "interrupted" and 5 <= m["iterations_completed"] < 20000
     assert "Traceback" not in err
 
 

@@ -137,24 +137,46 @@ def _rows_written(table: Path) -> int:
     return max(len(table.read_text().splitlines()) - 1, 0)
 
 
+# Run in the interrupted sweep's process before the command: from its 4th row
+# on, a row waits (30 s at most) for a signal to have reached the process (the
+# byte Python's C handler writes to the wakeup fd). Without it the test raced
+# the sweep's end: signalled after the other 37 runs and Ray's shutdown (some
+# 10 s, more on a loaded machine), the CLI had already exited 0, and
+# Popen.send_signal sends nothing to a process that has ended. A signal that
+# is lost still fails the test.
+_HOLD_AT_3_ROWS = f"""
+import os, select, signal
+import {sweeps.__name__} as sweeps
+_came, _w = os.pipe()
+os.set_blocking(_w, False)
+signal.set_wakeup_fd(_w)
+_append = sweeps.Table.append
+def _held(self, key, row):
+    if len(self.rows) >= 3:
+        select.select([_came], [], [], 30)
+    _append(self, key, row)
+sweeps.Table.append = _held
+"""
+
+
 @RAY
 def test_an_interrupted_sweep_runs_only_what_is_missing(ray_local, tmp_path):
     out = tmp_path / "i"
     args = ["tracking-sinusoidal", "--seeds", "0:40", "--out", str(out)]
     # The CLI in its own process, with its own local Ray instance, stopped with
-    # Ctrl-C once a few rows are in.
-    proc = start_cli("sweep", *args, "--workers", "1")
+    # Ctrl-C once a few rows are in (and held there until the signal comes).
+    proc = start_cli("sweep", *args, "--workers", "1", before=_HOLD_AT_3_ROWS)
     start = time.monotonic()
     while (at_signal := _rows_written(out / "results.csv")) < 3 and proc.poll() is None:
         assert time.monotonic() < start + 120, "the sweep wrote no rows"
         time.sleep(0.05)
     waited = time.monotonic() - start
+    running = proc.poll() is None
     proc.send_signal(signal.SIGINT)
     printed, err = proc.communicate(timeout=60)
-    # Once (in ten runs of the whole suite) this sweep ended with 0 as if it
-    # had never been signalled: what it had done, for the next time.
     assert proc.returncode == 130, (
-        f"exit {proc.returncode}; {at_signal} rows at the signal, after {waited:.1f} s; "
+        f"exit {proc.returncode}; {at_signal} rows at the signal, after {waited:.1f} s, "
+        f"{'running' if running else 'already ended'}; "
         f"{_rows_written(out / 'results.csv')} rows in the end; stderr {err[-400:]!r}; "
         f"stdout {printed[-400:]!r}"
     )

@@ -882,7 +882,8 @@ def _stop_signals():
     flag that the loop reads between its (short) waits, since an exception
     raised inside one of Ray's calls can bring its core worker down. A second
     Ctrl-C stops at once. An ignored SIGINT (`nohup`, `&`) stays ignored; the
-    handlers from before come back after. Yields the flag."""
+    handlers from before come back after, and a signal that came after the
+    loop's last look at the flag still stops the sweep. Yields the flag."""
     flag = threading.Event()
     handlers = _signal_handlers()
     if handlers is None:
@@ -901,6 +902,8 @@ def _stop_signals():
         yield flag
     finally:
         _restore(handlers)
+    if flag.is_set():  # the signal came after the loop's last look at the flag
+        raise KeyboardInterrupt
 
 
 def progress_note(result: SweepResult) -> str:
