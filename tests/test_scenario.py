@@ -118,7 +118,7 @@ BAD = [
     (
         BASE
         + "[mission]\nkind = 'tracking'\ntrajectory = 'linear'\nend = [3,0,1]\namplitude = 1\n",
-        ["mission.amplitude", "sawtooth or sinusoidal"],
+        ["mission.amplitude", '"sawtooth" or "sinusoidal"'],
     ),
     (BASE + "[mission]\nkind = 'goal'\ngoal = [1,0,0]\n", ["mission.goal", "above the floor"]),
     (BASE + "[planner]\nfeedforward = 1.0\n", ["planner.feedforward", "< 1"]),
