@@ -4,6 +4,7 @@ import json
 import os
 import subprocess
 import sys
+import tomllib
 
 import numpy as np
 import pytest
@@ -102,6 +103,14 @@ def test_show_prints_the_resolved_scenario():
     assert out.returncode == 0
     s = json.loads(out.stdout)
     assert s["swarm"]["agents"] == 6 and s["mission"]["trajectory"] == "sinusoidal"
+
+
+def test_show_annotated_prints_toml_with_units_and_docs():
+    out = swarm_mj("show", "tracking-sinusoidal", "--set", "swarm.agents=6", "--annotated")
+    assert out.returncode == 0, out.stderr
+    raw = tomllib.loads(out.stdout)
+    assert raw["swarm"]["agents"] == 6 and raw["mission"]["trajectory"] == "sinusoidal"
+    assert "period = 8.0  # [s] period of the path" in out.stdout
 
 
 @pytest.mark.parametrize("kind", ["out_is_a_file", "parent_is_a_file", "file_with_force"])

@@ -1,7 +1,7 @@
 """The `swarm-mj` command line.
 
     swarm-mj list
-    swarm-mj show SCENARIO [--set KEY=VALUE ...]
+    swarm-mj show SCENARIO [--set KEY=VALUE ...] [--annotated]
     swarm-mj run SCENARIO [--model ideal|physical] [--controller lqr|pid] [--seed N]
                  [--set KEY=VALUE ...] [--out DIR [--video]] [--json]
     swarm-mj compare SCENARIO [--controller lqr|pid|both] [--seed N]
@@ -79,6 +79,11 @@ def build_parser() -> argparse.ArgumentParser:
     show = sub.add_parser("show", help="print a scenario, fully resolved, as JSON")
     show.add_argument("scenario", help="built-in name or path to a TOML file")
     show.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    show.add_argument(
+        "--annotated",
+        action="store_true",
+        help="print it as TOML, each field with its unit and doc (docs/scenario.md)",
+    )
 
     run = sub.add_parser("run", help="run a scenario and report its metrics")
     run.add_argument("scenario", help="built-in name or path to a TOML file")
@@ -283,7 +288,13 @@ def _list() -> int:
 
 
 def _show(args) -> int:
-    print(json.dumps(load_scenario(args.scenario, args.set).to_dict(), indent=2))
+    scenario = load_scenario(args.scenario, args.set)
+    if args.annotated:
+        from swarm_mj.scenario.reference import annotated
+
+        print(annotated(scenario), end="")
+    else:
+        print(json.dumps(scenario.to_dict(), indent=2))
     return 0
 
 
