@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib.resources
 from pathlib import Path
 
-_REPO_MODELS = Path(__file__).resolve().parent.parent / "models"
+_REPO_MODELS = Path(__file__).resolve().parents[2] / "models"  # swarm_mj/common/ -> the checkout
 
 
 def models_dir() -> Path:
