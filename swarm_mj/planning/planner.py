@@ -13,24 +13,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from swarm_mj.planning import consensus, leader, newton, repulsion, topology
+from swarm_mj.planning import consensus, leader, repulsion, topology
 from swarm_mj.planning.formations import desired_distances, pattern_offsets
+from swarm_mj.planning.methods import method
 from swarm_mj.planning.obstacles import ObstacleSet, nearest_points, push_out
 from swarm_mj.planning.topology import Graph, JointConnectivity
 from swarm_mj.planning.trajectories import step_towards, trajectory_point
 
 if TYPE_CHECKING:  # the planning layer reads scenarios but does not load them
     from swarm_mj.scenario import Scenario
-
-# Default step per method: the consensus gain (1 = eq 4's jump to the neighbour
-# mean) and the paper's lambda (or p when adaptive), chosen by the seed sweep in
-# scripts/convergence_study.py.
-DEFAULT_STEP = {"consensus": 1.0, "paper": 0.6}
-
-# Relative distance error below which the paper method starts flattening the
-# formation into its plane (see newton.plane_step): earlier, the third dimension
-# lets the shape unfold past configurations that are local minima in the plane.
-PLANE_ONSET = 0.05
 
 # Rounds of the safety filter (agent separation, then obstacle margin).
 _FILTER_ROUNDS = 3
@@ -54,6 +45,14 @@ class PlannerStep:
     # The union of the graphs over the last faults.connectivity_horizon
     # iterations is connected (None until that many iterations have passed).
     jointly_connected: bool | None = None
+
+
+def speed_bound(scenario: Scenario) -> float | None:
+    """m/s: the bound on the waypoints' speed (`planner.max_speed`); None when
+    the scenario sets none: unbounded, the paper's jumps. The one reader of the
+    field; a model that needs a bound fills it in before the run (the physical
+    model's `physical_defaults`)."""
+    return scenario.planner.max_speed
 
 
 def obstacle_set(scenario: Scenario, *, known_only: bool = True) -> ObstacleSet:
@@ -92,9 +91,11 @@ class Planner:
         self.scenario = scenario
         self.n = sw.agents
         self.dt = pl.dt
-        self.method = pl.method
-        self.step_size = pl.step if pl.step is not None else DEFAULT_STEP[pl.method]
-        self.max_step = None if pl.max_speed is None else pl.max_speed * pl.dt
+        law = method(pl.method)
+        self.step_size = pl.step if pl.step is not None else law.default_step
+        self.law = law(self)  # the formation law (swarm_mj/planning/methods.py)
+        bound = speed_bound(scenario)
+        self.max_step = None if bound is None else bound * pl.dt  # m per iteration
         self.min_altitude = (
             scenario.swarm.safety_distance if pl.min_altitude is None else pl.min_altitude
         )
@@ -124,7 +125,6 @@ class Planner:
         self.offset = np.zeros(3)  # hand-over offset added to the mission reference
         self.anchor = x0[self.leader].copy()  # formation mission: the held point
         self.path_start = np.array(ms.start if ms.start is not None else x0[self.leader], float)
-        self.zeta_prev: np.ndarray | None = None
         self.previous = x0.copy()  # m, x(k-1): measured positions of the last iteration
         self.previous_waypoints = x0.copy()  # m, the waypoints given at the last iteration
         self.single_file = False
@@ -299,31 +299,8 @@ class Planner:
 
         if kind == "aggregation":
             wanted = consensus.aggregation_step(x, adj, self.leader, target)
-        elif self.method == "consensus":
-            # Followers add their neighbours' last displacements x(k) - x(k-1): the
-            # swarm's velocity, shared by consensus, so a moving formation does not
-            # lag its leader. Measured motion, not commanded steps: a vehicle that
-            # lags its waypoints must not feed its tracking error back. Both means
-            # in one pass over the edges (columns sum independently: same bits).
-            means, informed = consensus.neighbour_mean(
-                np.concatenate([x - slots, x - self.previous], axis=1), adj
-            )
-            wanted = consensus.formation_consensus_update(
-                x, slots, means[:, :3], informed, self.leader, target, gain=self.step_size
-            )
-            wanted += self.scenario.planner.feedforward * means[:, 3:]
         else:
-            pl = self.scenario.planner
-            # d_ij of the slots in force, on the links only (as desired_distances).
-            desired = topology.row_norms(slots[adj.src] - slots[adj.dst])
-            lam = self._paper_lambda(x, desired, adj)
-            unit = pl.potential_unit or self.scenario.swarm.spacing
-            wanted = x + lam * newton.attraction_step(x, desired, adj, pl.saturation, unit)
-            if pl.flatten:
-                zeta = newton.distance_error(x, desired, adj) / self.scenario.swarm.spacing
-                onset = np.exp(-((zeta / PLANE_ONSET) ** 2))
-                wanted[:, 2] += onset * newton.plane_step(x, slots, adj)
-            push = lam * push  # eq 15 scales both terms by lambda
+            wanted, push = self.law.wanted(x, slots, adj, target, push)
         steps = repulsion.prioritised_step(wanted - x, push, self.max_step)
         steps[self.leader] = repulsion.clip_norm(target - x[self.leader], self.max_step)
         steps[~self.active] = 0.0  # a lost vehicle no longer follows the plan (eq 2)
@@ -417,7 +394,7 @@ class Planner:
             x,
             self.eps_r,
             active=self.active,
-            newton=self.method == "paper",
+            newton=self.law.newton_repulsion,
             candidates=near,
             **self.rep,
         )
@@ -425,18 +402,6 @@ class Planner:
             x, surface, obstacle_dist, self.eps_obstacle, **self.rep
         )
         return agents, obstacles
-
-    def _paper_lambda(self, x: np.ndarray, desired: np.ndarray, adj: Graph) -> float | np.ndarray:
-        """lambda_i, (N, 1): adaptive (eq 19-21), or fixed (then a scalar: the
-        same products as a column of it); `desired` per link of `adj`."""
-        pl = self.scenario.planner
-        if not pl.adaptive:
-            return self.step_size
-        zeta = newton.distance_error(x, desired, adj)
-        prev = zeta if self.zeta_prev is None else self.zeta_prev
-        self.zeta_prev = zeta
-        lam = newton.adaptive_step(self.step_size, zeta, prev, exponent_limit=pl.adaptive_limit)
-        return lam[:, None]
 
 
 def _horizontal_unit(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:

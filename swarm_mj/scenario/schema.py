@@ -22,11 +22,12 @@ from typing import Any
 from swarm_mj.common.errors import ScenarioError
 from swarm_mj.common.paths import scenarios_dir
 from swarm_mj.planning.formations import PATTERNS
+from swarm_mj.planning.methods import METHODS as PLANNER_METHODS
 from swarm_mj.planning.trajectories import TRAJECTORIES
 
 MISSIONS = ("formation", "aggregation", "tracking", "goal")
 MAX_AGENTS = 2048  # the planner holds (N, N, 3) arrays; beyond this they outgrow memory
-METHODS = ("consensus", "paper")
+METHODS = tuple(PLANNER_METHODS)  # the registry's names (swarm_mj/planning/methods.py)
 OBSTACLE_KINDS = ("box", "cylinder")
 
 Vec3 = tuple[float, float, float]
