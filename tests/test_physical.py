@@ -217,7 +217,7 @@ class _FakeContacts:
 
 
 def test_a_flickering_contact_counts_once():
-    from swarm_mj.sim.physical import _ContactCounter
+    from swarm_mj.sim.contacts import ContactCounter
 
     scene = type(
         "S",
@@ -229,7 +229,7 @@ def test_a_flickering_contact_counts_once():
             "floor_geom": 0,
         },
     )
-    counter = _ContactCounter(scene, 0.002)
+    counter = ContactCounter(scene, 0.002)
     # A vehicle resting on the floor: the contact comes and goes every other step.
     for step in range(1, 200):
         counter.update(_FakeContacts([(0, 1)] if step % 2 else []), step)
@@ -242,7 +242,7 @@ def test_a_flickering_contact_counts_once():
 
 
 def test_a_lost_vehicle_hitting_a_live_one_is_a_collision():
-    from swarm_mj.sim.physical import _ContactCounter
+    from swarm_mj.sim.contacts import ContactCounter
 
     scene = type(
         "S",
@@ -254,7 +254,7 @@ def test_a_lost_vehicle_hitting_a_live_one_is_a_collision():
             "floor_geom": 0,
         },
     )
-    counter = _ContactCounter(scene, 0.002, 50)
+    counter = ContactCounter(scene, 0.002, 50)
     live = np.array([False, True, True])  # vehicle 0 is lost (falling)
     counter.update(_FakeContacts([(1, 2)]), 120, live)  # it hits vehicle 1
     counter.update(_FakeContacts([(1, 2), (0, 1)]), 121, live)  # and the floor
@@ -312,7 +312,7 @@ def test_the_physics_scene_steps_as_the_full_one(vehicle):
 
 
 def test_contacts_of_one_step_are_counted_once_each_in_mujocos_order():
-    from swarm_mj.sim.physical import _ContactCounter
+    from swarm_mj.sim.contacts import ContactCounter
 
     scene = type(
         "S",
@@ -325,7 +325,7 @@ def test_contacts_of_one_step_are_counted_once_each_in_mujocos_order():
             "floor_geom": 0,
         },
     )
-    counter = _ContactCounter(scene, 0.002)
+    counter = ContactCounter(scene, 0.002)
     # A box on a plane gives several contact points: still one contact.
     pairs = [(4, 1), (0, 2), (2, 0), (3, 5), (0, 2), (5, 3), (1, 4)]
     live = np.array([True, True, True, False])

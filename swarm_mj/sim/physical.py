@@ -23,11 +23,14 @@ from controllers.pid import PIDController, design_pid
 from controllers.reference import acceleration_limit
 from controllers.vehicle import VehicleError, vehicle_params
 from swarm_mj.common.paths import vehicle_path
-from swarm_mj.planning.planner import Planner
+from swarm_mj.planning.methods import method
+from swarm_mj.planning.planner import Planner, speed_bound
 from swarm_mj.scenario import Scenario, ScenarioError
+from swarm_mj.sim.contacts import ContactCounter
 from swarm_mj.sim.faults import Sensor, Wind
 from swarm_mj.sim.kernels import FLIPPED, OK, UNSTABLE, FlightLoop
 from swarm_mj.sim.record import IterationRecord
+from swarm_mj.sim.streams import STREAM_LEADER, STREAM_LINKS, STREAM_NOISE, STREAM_WIND
 
 # Speed bound (m/s) for physical runs whose scenario sets none: the paper's
 # unbounded jumps cannot be flown; 1.5 m/s is above the tracking paths' peak speed (1.3).
@@ -36,33 +39,25 @@ RECORD_HZ = 50.0  # rate of the full-state record (for videos)
 FAR_FROM_REFERENCE = 0.15  # m, Crazyswarm2's simulated-flight tolerance
 RUNAWAY_SPEED = 50.0  # m/s: no quadrotor of this kind flies this fast (a runaway)
 RUNAWAY_DISTANCE = 10.0  # m from its reference: the controller has lost the vehicle
-CONTACT_DEBOUNCE = 0.02  # s: a contact lost for less than this and found again is the same one
-
-
-# Consensus gain for physical runs whose scenario sets no planner.step. The
-# paper's full jump (gain 1, eq 4) makes followers answer each other's lag: fed
-# with measured positions that trail their waypoints, two followers of a
-# 3-vehicle swarm ping-pong by about 10 cm every iteration (formation error
-# over the last quarter 0.086 after the corridor's leader is lost, LQR). At
-# 0.7 it is 0.000 (0.5 too), and over the built-in scenarios the tracking
-# RMSE falls 10-35% with both controllers (`python scripts/physical_check.py
-# --set planner.step=1.0` gives the numbers at the full jump).
-DEFAULT_CONSENSUS_GAIN = 0.7
 
 
 def physical_defaults(scenario: Scenario) -> dict[str, float]:
     """The planner values the physical model flies where the scenario sets none."""
     pl = scenario.planner
     out = {}
-    if pl.max_speed is None:
+    if speed_bound(scenario) is None:
         out["max_speed"] = DEFAULT_MAX_SPEED
-    if pl.method == "consensus" and pl.step is None:
-        out["step"] = DEFAULT_CONSENSUS_GAIN
+    # The method's step for vehicles fed their measured positions (the
+    # consensus gain 0.7: see swarm_mj/planning/methods.py).
+    flown_step = method(pl.method).flown_step
+    if flown_step is not None and pl.step is None:
+        out["step"] = flown_step
     return out
 
 
 def physical_scenario(scenario: Scenario) -> Scenario:
-    """The scenario as flown: with a speed bound and a consensus gain if it has none."""
+    """The scenario as flown: with a speed bound and the method's flown step if it
+    has none (`physical_defaults`)."""
     added = physical_defaults(scenario)
     if not added:
         return scenario
@@ -89,248 +84,383 @@ def check_vehicle(scenario: Scenario) -> None:
             )
 
 
-def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, progress=None):
+def run_physical(
+    scenario: Scenario, controller: str, x0: np.ndarray, streams, progress=None
+) -> tuple:
     """Fly the scenario; returns (trajectory, planner, status, contacts, extra metrics).
 
     `streams`: the run's random generators (`swarm_mj.sim.streams.random_streams`).
     """
-    import time
+    flight = _Flight(scenario, controller, x0, streams)
+    flight.fly(progress)
+    return flight.outcome()
 
-    import mujoco
 
-    from swarm_mj.sim.scene import build_swarm_scene
-    from swarm_mj.sim.streams import STREAM_LEADER, STREAM_LINKS, STREAM_NOISE, STREAM_WIND
+# ------------------------------------------------------------ FlightLoop and design
+# Every call into kernels.FlightLoop and the controller design, each in one place.
 
-    t_setup = time.perf_counter()
 
-    if controller not in CONTROLLERS:
-        raise ScenarioError(f"controller: {controller!r} is not one of {', '.join(CONTROLLERS)}")
-    path = vehicle_path(scenario.swarm.vehicle)
-    vehicle = mujoco.MjModel.from_xml_path(str(path))
-    timestep = scenario.physics.timestep or vehicle.opt.timestep
-    vehicle.opt.timestep = timestep  # the controllers are designed for the step they run at
-    scene = build_swarm_scene(path, x0, scenario.obstacles, visual=False)  # see its doc
-    model = scene.model
-    model.opt.timestep = timestep
-    data = mujoco.MjData(model)
-    n, dt = len(x0), model.opt.timestep
-    steps = round(scenario.planner.dt / dt)
-    if steps < 1 or abs(steps * dt - scenario.planner.dt) > 1e-9:
-        raise ScenarioError(
-            f"{scenario.source}: planner.dt: {scenario.planner.dt:g} s is not a whole number "
-            f"of physics steps ({dt:g} s)"
-        )
-    pos_idx = scene.qpos_adr[:, None] + np.arange(3)
-    quat_idx = scene.qpos_adr[:, None] + np.arange(3, 7)
-    vel_idx = scene.qvel_adr[:, None] + np.arange(3)
-    mujoco.mj_forward(model, data)
+def _design(controller: str, vehicle, params):
+    """The controller's design for the vehicle (`LQRDesign` or `PIDGains`)."""
+    return design_lqr(vehicle) if controller == "lqr" else design_pid(params)
 
-    params = vehicle_params(vehicle)
-    design = design_lqr(vehicle) if controller == "lqr" else design_pid(params)
-    adr = np.column_stack([scene.qpos_adr, scene.qvel_adr, scene.body_ids])
-    loop = FlightLoop(
+
+def _new_loop(scenario: Scenario, controller: str, design, params, start, adr, dt) -> FlightLoop:
+    return FlightLoop(
         controller,
         design,
         params,
-        data.qpos[pos_idx],
+        start,
         adr,
         dt,
         scenario.planner.dt,
-        scenario.planner.max_speed,
+        speed_bound(scenario),
         acceleration_limit(params),
         far=FAR_FROM_REFERENCE,
         runaway_speed=RUNAWAY_SPEED,
         runaway_distance=RUNAWAY_DISTANCE,
     )
-    faults = scenario.faults
-    for d in faults.motor_degradation:
-        loop.efficiency[d.agent, d.motor] = d.factor
-    wind = Wind(faults.wind, n, dt, streams[STREAM_WIND])
-    delay = round(faults.measurement_delay / dt)
-    sensor = Sensor(
-        data.qpos[pos_idx],
-        data.qvel[vel_idx],
-        position_noise=faults.position_noise,
-        velocity_noise=faults.velocity_noise,
-        delay=delay,
-        rng=streams[STREAM_NOISE],
-    )
-    estimator = None
-    if faults.position_noise > 0 or faults.velocity_noise > 0:
-        estimator = KalmanFilter(
-            data.qpos[pos_idx],
-            data.qvel[vel_idx],
-            dt,
-            position_std=faults.position_noise,
-            velocity_std=faults.velocity_noise,
-        )
-    sensing = not sensor.clean  # else the compiled step reads the true state itself
-    noise_rng = streams[STREAM_NOISE]
-    stepped = False  # before the first step, qacc is mj_forward's (no thrust yet)
 
-    def measure():
+
+def _bind(loop: FlightLoop, data, warnings) -> None:
+    loop.bind(data.qpos, data.qvel, data.xfrc_applied, warnings)
+
+
+def _bind_mujoco(loop: FlightLoop, model, data, scene) -> bool:
+    contact_count = data.sensordata[scene.contact_count :][:1]
+    return loop.bind_mujoco(model, data, contact_count, scene.body_ids)
+
+
+def _loop_step(loop: FlightLoop, *, score: bool, control: bool, measured: bool, check: bool):
+    """One compiled step (see kernels.step): (failure code, agent)."""
+    return loop.step(score, control, measured, check)
+
+
+def _loop_fly(loop: FlightLoop, first, steps, step0, record_every, *, touching, check, wind):
+    """Compiled physics steps from `first` (see kernels.fly): (step, failure code, agent)."""
+    return loop.fly(first, steps, step0, record_every, touching, check, wind)
+
+
+# ------------------------------------------------------------------ the flight
+
+
+class _Flight:
+    """One physical run: the scene, the flight loop, the sensing, the planner and
+    what is recorded and scored, flown iteration by iteration (`fly`)."""
+
+    def __init__(self, scenario: Scenario, controller: str, x0: np.ndarray, streams):
+        import time
+
+        t_setup = time.perf_counter()
+        if controller not in CONTROLLERS:
+            raise ScenarioError(
+                f"controller: {controller!r} is not one of {', '.join(CONTROLLERS)}"
+            )
+        self.scenario, self.controller = scenario, controller
+        self._build_scene(x0)
+        self._build_loop()
+        self._build_sensing(streams)
+        n = self.n
+        self.planner = Planner(scenario, x0, streams[STREAM_LEADER], streams[STREAM_LINKS])
+        self.record_every = max(1, round(1.0 / (RECORD_HZ * self.dt)))
+        self.record = IterationRecord(scenario.iterations, n, scenario.planner.dt, self.position)
+        # (qpos, time, tracking error) at RECORD_HZ, one tuple per sample: one
+        # append, so that Ctrl-C cannot land between the parts of a sample.
+        self.recorded: list[tuple] = []
+        self.contacts = ContactCounter(self.scene, self.dt, self.steps)
+        self.status: dict = {"status": "ok"}
+        self.done = 0
+        # The last completed iteration and what was scored up to it, in one tuple
+        # (one store: Ctrl-C cannot fall between its parts); an interrupted run is
+        # scored on the iterations it completed.
+        self.saved = (0, self.loop.accumulators(), self.contacts.checkpoint(), self.status)
+        self.warnings = self.data.warning.number  # a view: MuJoCo's counts as they change
+        _bind(self.loop, self.data, self.warnings)
+        self.physics_step = 0  # the last physics step taken
+        self.stepped = False  # before the first step, qacc is mj_forward's (no thrust yet)
+        self.healthy = True  # no vehicle failure yet (checked every step until one)
+        self.fly_period = self._choose_period()
+        self.live = np.ones(n, dtype=bool)
+        # Composing and compiling the scene and designing the controller are set-up,
+        # not the loop (at N = 64 they take longer than 2 s of flight).
+        self.setup_s = time.perf_counter() - t_setup
+
+    # -------------------------------------------------------------- set-up
+
+    def _build_scene(self, x0: np.ndarray) -> None:
+        """The swarm's MuJoCo scene at the scenario's physics step, and its indices."""
+        import mujoco
+
+        from swarm_mj.sim.scene import build_swarm_scene
+
+        scenario = self.scenario
+        path = vehicle_path(scenario.swarm.vehicle)
+        self.vehicle = mujoco.MjModel.from_xml_path(str(path))
+        timestep = scenario.physics.timestep or self.vehicle.opt.timestep
+        # The controllers are designed for the step they run at.
+        self.vehicle.opt.timestep = timestep
+        self.scene = build_swarm_scene(path, x0, scenario.obstacles, visual=False)  # see its doc
+        self.model = self.scene.model
+        self.model.opt.timestep = timestep
+        self.data = mujoco.MjData(self.model)
+        self.n, self.dt = len(x0), self.model.opt.timestep
+        self.steps = round(scenario.planner.dt / self.dt)
+        if self.steps < 1 or abs(self.steps * self.dt - scenario.planner.dt) > 1e-9:
+            raise ScenarioError(
+                f"{scenario.source}: planner.dt: {scenario.planner.dt:g} s is not a whole "
+                f"number of physics steps ({self.dt:g} s)"
+            )
+        scene = self.scene
+        self.pos_idx = scene.qpos_adr[:, None] + np.arange(3)
+        self.vel_idx = scene.qvel_adr[:, None] + np.arange(3)
+        self.record_idx = np.c_[self.pos_idx, scene.qpos_adr[:, None] + np.arange(3, 7)]
+        mujoco.mj_forward(self.model, self.data)
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.data.qpos[self.pos_idx]
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.data.qvel[self.vel_idx]
+
+    def _build_loop(self) -> None:
+        """The controller's design and the compiled flight loop, with weak motors."""
+        params = vehicle_params(self.vehicle)
+        design = _design(self.controller, self.vehicle, params)
+        scene = self.scene
+        adr = np.column_stack([scene.qpos_adr, scene.qvel_adr, scene.body_ids])
+        self.loop = _new_loop(
+            self.scenario, self.controller, design, params, self.position, adr, self.dt
+        )
+        for d in self.scenario.faults.motor_degradation:
+            self.loop.efficiency[d.agent, d.motor] = d.factor
+
+    def _build_sensing(self, streams) -> None:
+        """Wind, the sensor (noise, delay) and, with noise, the state estimator."""
+        faults, n, dt = self.scenario.faults, self.n, self.dt
+        self.wind = Wind(faults.wind, n, dt, streams[STREAM_WIND])
+        self.delay = round(faults.measurement_delay / dt)
+        self.noise_rng = streams[STREAM_NOISE]
+        self.sensor = Sensor(
+            self.position,
+            self.velocity,
+            position_noise=faults.position_noise,
+            velocity_noise=faults.velocity_noise,
+            delay=self.delay,
+            rng=self.noise_rng,
+        )
+        self.estimator = None
+        if faults.position_noise > 0 or faults.velocity_noise > 0:
+            self.estimator = KalmanFilter(
+                self.position,
+                self.velocity,
+                dt,
+                position_std=faults.position_noise,
+                velocity_std=faults.velocity_noise,
+            )
+        self.sensing = not self.sensor.clean  # else the compiled step reads the true state
+
+    def _choose_period(self):
+        """How a planner period is flown; the one place that decides.
+
+        Faulty sensing runs per physics step in Python (the sensor model and the
+        filter are numpy); otherwise whole periods run compiled where MuJoCo's C
+        step can be reached."""
+        if not self.sensing and _bind_mujoco(self.loop, self.model, self.data, self.scene):
+            return self._fly_period_compiled
+        return self._fly_period_stepped
+
+    # -------------------------------------------------------------- flying
+
+    def measure(self) -> tuple[np.ndarray, np.ndarray]:
         """What the vehicles know of their positions and velocities now."""
-        position, velocity = sensor.read(data.qpos[pos_idx], data.qvel[vel_idx])
-        if estimator is None:
+        position, velocity = self.sensor.read(self.position, self.velocity)
+        if self.estimator is None:
             return position, velocity
         # The accelerometer: the acceleration of the last step (zero at the
         # start, hovering), plus vibration noise.
-        accel = data.qacc[vel_idx] if stepped else np.zeros((n, 3))
-        accel = accel + ACCEL_NOISE * noise_rng.standard_normal((n, 3))
-        return estimator.update(accel, position, velocity)
+        n = self.n
+        accel = self.data.qacc[self.vel_idx] if self.stepped else np.zeros((n, 3))
+        accel = accel + ACCEL_NOISE * self.noise_rng.standard_normal((n, 3))
+        return self.estimator.update(accel, position, velocity)
 
-    planner = Planner(scenario, x0, streams[STREAM_LEADER], streams[STREAM_LINKS])
+    def fly(self, progress=None) -> None:
+        """Every iteration, or up to a divergence or Ctrl-C."""
+        k_total = self.scenario.iterations
+        try:
+            for k in range(k_total):
+                if progress is not None:
+                    progress.update(k)
+                self._plan(k)
+                self.fly_period(k)
+                if self._diverged(k):
+                    break
+                self.record.reached(k, self.position, self.planner.active)
+                self.done = k + 1
+                self.saved = (
+                    self.done,
+                    self.loop.accumulators(),
+                    self.contacts.checkpoint(),
+                    self.status,
+                )
+        except KeyboardInterrupt:
+            self._interrupted()
+        if progress is not None:
+            progress.update(self.done)
 
-    k_total = scenario.iterations
-    step = 0
-    record_every = max(1, round(1.0 / (RECORD_HZ * dt)))
-    record = IterationRecord(k_total, n, scenario.planner.dt, data.qpos[pos_idx])
-    record_idx = np.c_[pos_idx, quat_idx]
-    # (qpos, time, tracking error) at RECORD_HZ, one tuple per sample: one
-    # append, so that Ctrl-C cannot land between the parts of a sample.
-    recorded = []
-    contacts = _ContactCounter(scene, dt, steps)
-    status = {"status": "ok"}
-    done = 0
-    # The last completed iteration and what was scored up to it, in one tuple
-    # (one store: Ctrl-C cannot fall between its parts); an interrupted run is
-    # scored on the iterations it completed.
-    saved = (done, loop.accumulators(), contacts.checkpoint(), status)
-    warnings = data.warning.number  # a view: MuJoCo's counts as they change
-    loop.bind(data.qpos, data.qvel, data.xfrc_applied, warnings)
-    body_ids = scene.body_ids
-    wind_calm = wind.calm
-    mj_step, flight_step = mujoco.mj_step, loop.step  # looked up once: called every step
-    last = steps - 1
-    healthy = True  # no vehicle failure yet (checked every step until one)
+    def _plan(self, k: int) -> None:
+        """Iteration k's waypoints from the measured state, handed to the loop,
+        and the first step's commands."""
+        loop = self.loop
+        position, velocity = self.measure()
+        out = self.planner.step(position)
+        self.record.step(k, out)
+        self.live = self.planner.active
+        loop.set_live(self.live)  # a lost vehicle's motors stop
+        loop.new_waypoint(out.positions)
+        if self.sensing:
+            loop.measured[:, :3], loop.measured[:, 3:] = position, velocity
+        _loop_step(loop, score=False, control=True, measured=self.sensing, check=False)
 
-    def after_step(k: int, step: int, code: int, agent: int) -> bool:
+    def _fly_period_compiled(self, k: int) -> None:
+        """The period in compiled code, MuJoCo's step included; back here only
+        for what needs Python (see kernels.fly)."""
+        steps, wind = self.steps, self.wind
+        gusts = None if wind.calm else np.stack([wind.step().copy() for _ in range(steps)])
+        s = 0
+        while s < steps:
+            s, code, agent = _loop_fly(
+                self.loop,
+                s,
+                steps,
+                k * steps,
+                self.record_every,
+                touching=self.contacts.previous,
+                check=self.healthy,
+                wind=gusts,
+            )
+            if self._after_step(k, k * steps + s + 1, code, agent):
+                break
+            s += 1
+
+    def _fly_period_stepped(self, k: int) -> None:
+        """The period one physics step at a time: MuJoCo's step from Python and
+        one compiled call a step (scoring, sensing, control)."""
+        import mujoco
+
+        model, data, loop, wind = self.model, self.data, self.loop, self.wind
+        body_ids, sensing, last = self.scene.body_ids, self.sensing, self.steps - 1
+        mj_step = mujoco.mj_step  # looked up once: called every step
+        for s in range(self.steps):
+            if not wind.calm:
+                data.xfrc_applied[body_ids, :3] += wind.step()
+            mj_step(model, data)
+            self.stepped = True
+            control = s < last  # the next step's commands; the last is the planner's
+            if sensing and control:
+                loop.measured[:, :3], loop.measured[:, 3:] = self.measure()
+            code, agent = _loop_step(
+                loop, score=True, control=control, measured=sensing, check=self.healthy
+            )
+            if self._after_step(k, k * self.steps + s + 1, code, agent):
+                break
+
+    def _after_step(self, k: int, step: int, code: int, agent: int) -> bool:
         """The Python side of physics step `step`: a failure, contacts, the
         record. True: MuJoCo reset a bad state; stop before recording it."""
-        nonlocal healthy, status
+        self.physics_step = step
         if code == UNSTABLE:
             return True
+        data = self.data
         if code != OK:
-            healthy = False
-            status = {
+            self.healthy = False
+            self.status = {
                 "status": "flipped" if code == FLIPPED else "runaway",
                 "iteration": k,
                 "agent": agent,
-                "time_s": round(step * dt, 9),
-                "position": [float(v) for v in data.qpos[pos_idx[agent]]],
+                "time_s": round(step * self.dt, 9),
+                "position": [float(v) for v in data.qpos[self.pos_idx[agent]]],
             }
-        if data.ncon or contacts.previous:
-            contacts.update(data, step, live)
-        if step % record_every == 0:
-            recorded.append((data.qpos[record_idx], step * dt, loop.error.copy()))
+        if data.ncon or self.contacts.previous:
+            self.contacts.update(data, step, self.live)
+        if step % self.record_every == 0:
+            self.recorded.append(
+                (data.qpos[self.record_idx], step * self.dt, self.loop.error.copy())
+            )
         return False
 
-    # Faulty sensing runs per step in Python (the sensor model and the filter
-    # are numpy); otherwise whole periods run compiled where MuJoCo's C step
-    # can be reached.
-    flying = not sensing and loop.bind_mujoco(
-        model, data, data.sensordata[scene.contact_count :][:1], body_ids
-    )
-    live = np.ones(n, dtype=bool)
-    # Composing and compiling the scene and designing the controller are set-up,
-    # not the loop (at N = 64 they take longer than 2 s of flight).
-    setup_s = time.perf_counter() - t_setup
+    def _diverged(self, k: int) -> bool:
+        """True if a state went bad in iteration k: the status says so, and the
+        record holds the last finite state to the end."""
+        scene = self.scene
+        bad = _diverged_agent(self.data, scene.qpos_adr, scene.qvel_adr, self.warnings)
+        if bad is None:
+            return False
+        self.status = {
+            "status": "diverged",
+            "iteration": k,
+            "agent": bad,
+            "time_s": round(self.physics_step * self.dt, 9),
+            "iterations_completed": k,
+            "first_failure": None if self.status["status"] == "ok" else self.status,
+        }
+        # Metrics are scored on the last finite state, held to the end of the
+        # record; `status` says what happened.
+        self.record.hold(k)
+        self.done = self.scenario.iterations
+        return True
 
-    try:
-        for k in range(k_total):
-            if progress is not None:
-                progress.update(k)
-            position, velocity = measure()
-            out = planner.step(position)
-            record.step(k, out)
-            live = planner.active
-            loop.set_live(live)  # a lost vehicle's motors stop
-            loop.new_waypoint(out.positions)
-            if sensing:
-                loop.measured[:, :3], loop.measured[:, 3:] = position, velocity
-            loop.step(False, True, sensing, False)  # score, control, measured, check
-            if flying:
-                # The period in compiled code, MuJoCo's step included; back
-                # here only for what needs Python (see kernels.fly).
-                gusts = None if wind_calm else np.stack([wind.step().copy() for _ in range(steps)])
-                s = 0
-                while s < steps:
-                    s, code, agent = loop.fly(
-                        s, steps, k * steps, record_every, contacts.previous, healthy, gusts
-                    )
-                    step = k * steps + s + 1
-                    if after_step(k, step, code, agent):
-                        break
-                    s += 1
-            else:
-                for s in range(steps):
-                    if not wind_calm:
-                        data.xfrc_applied[body_ids, :3] += wind.step()
-                    mj_step(model, data)
-                    stepped = True
-                    step = k * steps + s + 1
-                    control = s < last  # the next step's commands; the last is the planner's
-                    if sensing and control:
-                        loop.measured[:, :3], loop.measured[:, 3:] = measure()
-                    code, agent = flight_step(True, control, sensing, healthy)
-                    if after_step(k, step, code, agent):
-                        break
-            bad = _diverged_agent(data, scene.qpos_adr, scene.qvel_adr, warnings)
-            if bad is not None:
-                status = {
-                    "status": "diverged",
-                    "iteration": k,
-                    "agent": bad,
-                    "time_s": round(step * dt, 9),
-                    "iterations_completed": k,
-                    "first_failure": None if status["status"] == "ok" else status,
-                }
-                # Metrics are scored on the last finite state, held to the end
-                # of the record; `status` says what happened.
-                record.hold(k)
-                done = k_total
-                break
-            record.reached(k, data.qpos[pos_idx], planner.active)
-            done = k + 1
-            saved = (done, loop.accumulators(), contacts.checkpoint(), status)
-    except KeyboardInterrupt:
-        done, accumulators, checkpoint, failure = saved
-        loop.restore_accumulators(accumulators)
-        contacts.restore(checkpoint)
-        status = {"status": "interrupted", "iterations_completed": done}
+    def _interrupted(self) -> None:
+        """Ctrl-C: back to the last completed iteration's checkpoint."""
+        done, accumulators, checkpoint, failure = self.saved
+        self.done = done
+        self.loop.restore_accumulators(accumulators)
+        self.contacts.restore(checkpoint)
+        self.status = {"status": "interrupted", "iterations_completed": done}
         if failure["status"] != "ok":
-            status["first_failure"] = failure
-        end = done * scenario.planner.dt + 1e-9
-        recorded = [sample for sample in recorded if sample[1] <= end]
-    sq_err, samples, far = loop.accumulators()
-    if progress is not None:
-        progress.update(done)
+            self.status["first_failure"] = failure
+        end = done * self.scenario.planner.dt + 1e-9
+        self.recorded = [sample for sample in self.recorded if sample[1] <= end]
 
-    trajectory = record.as_dict(planner.slots, done)
-    trajectory["state_time_s"] = np.array([t for _, t, _ in recorded], dtype=float)
-    states = np.asarray([q for q, _, _ in recorded])
-    trajectory["states"] = states.reshape(-1, n, 7)  # x y z qw qx qy qz, RECORD_HZ
-    errors = np.asarray([e for _, _, e in recorded]).reshape(-1, n, 3)  # normed below
-    trajectory["tracking_error"] = np.linalg.norm(errors, axis=2)  # m, from the reference
-    extra = {
-        "tracking_rmse": float(np.sqrt(sq_err / max(samples, 1))),
-        # Crazyswarm2's simulated flight test: the share of samples off the reference.
-        "far_from_reference_share": far / max(samples, 1),
-        "controller": controller,
-        "physics_dt_s": dt,
-        "physical_setup_time_s": setup_s,
-    }
-    if faults.measurement_delay:
-        extra["measurement_delay_steps"] = delay
-        extra["measurement_delay_s"] = delay * dt  # as applied, in whole physics steps
-    # Warnings that leave the state finite but the physics suspect (a full
-    # contact buffer drops contacts): reported, not fatal.
-    extra["mujoco_warnings"] = {
-        name.removeprefix("mjWARN_").lower(): int(data.warning[w].number)
-        for name, w in mujoco.mjtWarning.__members__.items()
-        if name != "mjNWARNING" and w not in _INSTABILITY and data.warning[w].number
-    }
-    return trajectory, planner, status, contacts.summary(), extra
+    # -------------------------------------------------------------- results
+
+    def outcome(self) -> tuple:
+        """(trajectory, planner, status, contacts, extra metrics)."""
+        n, done, recorded = self.n, self.done, self.recorded
+        trajectory = self.record.as_dict(self.planner.slots, done)
+        trajectory["state_time_s"] = np.array([t for _, t, _ in recorded], dtype=float)
+        states = np.asarray([q for q, _, _ in recorded])
+        trajectory["states"] = states.reshape(-1, n, 7)  # x y z qw qx qy qz, RECORD_HZ
+        errors = np.asarray([e for _, _, e in recorded]).reshape(-1, n, 3)  # normed below
+        trajectory["tracking_error"] = np.linalg.norm(errors, axis=2)  # m, from the reference
+        return trajectory, self.planner, self.status, self.contacts.summary(), self._extra()
+
+    def _extra(self) -> dict:
+        """The physical model's own metrics."""
+        import mujoco
+
+        sq_err, samples, far = self.loop.accumulators()
+        extra = {
+            "tracking_rmse": float(np.sqrt(sq_err / max(samples, 1))),
+            # Crazyswarm2's simulated flight test: the share of samples off the reference.
+            "far_from_reference_share": far / max(samples, 1),
+            "controller": self.controller,
+            "physics_dt_s": self.dt,
+            "physical_setup_time_s": self.setup_s,
+        }
+        if self.scenario.faults.measurement_delay:
+            extra["measurement_delay_steps"] = self.delay
+            extra["measurement_delay_s"] = self.delay * self.dt  # as applied, in whole steps
+        # Warnings that leave the state finite but the physics suspect (a full
+        # contact buffer drops contacts): reported, not fatal.
+        data = self.data
+        extra["mujoco_warnings"] = {
+            name.removeprefix("mjWARN_").lower(): int(data.warning[w].number)
+            for name, w in mujoco.mjtWarning.__members__.items()
+            if name != "mjNWARNING" and w not in _INSTABILITY and data.warning[w].number
+        }
+        return extra
 
 
 def make_controller(name: str, model, n: int, dt: float):
@@ -408,107 +538,3 @@ def _diverged_agent(data, qpos_adr: np.ndarray, qvel_adr: np.ndarray, warnings) 
     if bad.size:
         return int(np.searchsorted(qpos_adr, bad[0], side="right") - 1)
     return None
-
-
-class _ContactCounter:
-    """Contact onsets from MuJoCo: agent-agent, agent-obstacle, agent-ground.
-
-    Contacts of lost vehicles (motors stopped: falling, or lying on the floor)
-    are counted apart, as `lost_vehicle`: they are not collisions of the swarm.
-    Vectorised over the step's contacts: a swarm resting on the floor touches
-    it every step.
-    """
-
-    def __init__(self, scene, dt: float, steps_per_iteration: int = 1):
-        self.geom_agent = np.asarray(scene.geom_agent)
-        self.obstacle = np.zeros(scene.model.ngeom, dtype=bool)
-        self.obstacle[scene.obstacle_geoms] = True
-        self.floor = scene.floor_geom
-        self.dt = dt
-        self.previous = False  # any contact at the last step
-        # Last step each contact was seen: one that flickers (a vehicle resting on
-        # the floor, a grazing wall) is one contact, not one per reappearance.
-        # Per agent for the ground and obstacles; per pair (rare) in a dict.
-        agents = int(self.geom_agent.max(initial=-1)) + 1
-        self.last_ground = np.full(agents, -np.inf)
-        self.last_obstacle = np.full(agents, -np.inf)
-        self.last_pair: dict[tuple[int, int], int] = {}
-        self.debounce = max(1, round(CONTACT_DEBOUNCE / dt))
-        self.steps = steps_per_iteration
-        self.counts = {"agent_agent": 0, "agent_obstacle": 0, "ground": 0, "lost_vehicle": 0}
-        self.events: list[dict] = []
-
-    def update(self, data, step: int, live: np.ndarray | None = None) -> None:
-        """Count the contacts of physics step `step`; `live`: (N,) the vehicles
-        still in the swarm (default: all)."""
-        ncon = data.ncon
-        self.previous = ncon > 0
-        if ncon == 0:
-            return
-        g0, g1 = data.contact.geom[:ncon].T
-        a, b = self.geom_agent[g0], self.geom_agent[g1]
-        pair = (a >= 0) & (b >= 0) & (a != b)
-        single = ~pair & ((a >= 0) | (b >= 0))
-        agent = np.where(a >= 0, a, b)
-        other = np.where(a >= 0, g1, g0)
-        ground = single & (other == self.floor)
-        wall = single & ~ground & self.obstacle[other]
-        onsets = []  # (contact index, kind, agents), in the order MuJoCo lists them
-        for kind, mask, last in (
-            ("ground", ground, self.last_ground),
-            ("agent_obstacle", wall, self.last_obstacle),
-        ):
-            index = np.flatnonzero(mask)
-            if index.size:
-                # Each agent once, at its first contact of this step.
-                agents, first = np.unique(agent[index], return_index=True)
-                new = step - last[agents] > self.debounce
-                last[agents] = step
-                onsets += [
-                    (int(c), kind, (int(i),))
-                    for c, i in zip(index[first][new], agents[new], strict=True)
-                ]
-        for c in np.flatnonzero(pair):
-            key = (int(min(a[c], b[c])), int(max(a[c], b[c])))
-            seen = self.last_pair.get(key)
-            if seen != step and (seen is None or step - seen > self.debounce):
-                onsets.append((int(c), "agent_agent", key))
-            self.last_pair[key] = step
-        for c, kind, agents in sorted(onsets):
-            if live is not None and not live[list(agents)].any():
-                self.counts["lost_vehicle"] += 1  # only lost vehicles involved
-                continue
-            self.counts[kind] += 1
-            if len(self.events) < 50:
-                self.events.append(
-                    {
-                        "kind": kind,
-                        "iteration": (step - 1) // self.steps,
-                        "time_s": round(step * self.dt, 9),
-                        "agents": list(agents),
-                        "position": [float(v) for v in data.contact.pos[c]],
-                    }
-                )
-
-    def checkpoint(self) -> tuple:
-        return (
-            dict(self.counts),
-            len(self.events),
-            self.previous,
-            self.last_ground.copy(),
-            self.last_obstacle.copy(),
-            dict(self.last_pair),
-        )
-
-    def restore(self, checkpoint: tuple) -> None:
-        counts, events, self.previous, ground, obstacle, pairs = checkpoint
-        self.counts = dict(counts)
-        del self.events[events:]
-        self.last_ground, self.last_obstacle, self.last_pair = (
-            ground.copy(),
-            obstacle.copy(),
-            dict(pairs),
-        )
-
-    def summary(self) -> dict:
-        return {**self.counts, "events": self.events}
