@@ -43,7 +43,9 @@ from swarm_mj.scenario import (
     read_toml,
     resolve_path,
 )
-from swarm_mj.sim.simulate import MODELS, Interrupted, simulate, status_detail
+from swarm_mj.sim.models import MODELS
+from swarm_mj.sim.models import model as get_model
+from swarm_mj.sim.simulate import Interrupted, simulate, status_detail
 
 EXIT_USER_ERROR = 2
 
@@ -344,16 +346,17 @@ def _run(args) -> int:
         with staged_folder(args.out, force=args.force) as tmp:
             result.write(tmp)
             if videos:
-                label = result.model if result.model == "ideal" else f"physical {args.controller}"
+                label = get_model(result.model).label(args.controller, sep=" ")
                 for opt in videos:
                     _render(result, tmp / video_name(opt), opt, label)
     if args.json:
         print(json.dumps(result.metrics))
         return 0
     m = result.metrics
-    model = m["model"] if m["model"] == "ideal" else f"{m['model']} {m['controller']}"
+    entry = get_model(m["model"])
+    model = entry.label(m.get("controller"), sep=" ")
     print(f"{m['scenario']} ({model}, {m['method']}, seed {m['seed']}, {m['agents']} agents)")
-    rows = SUMMARY + (PHYSICAL_SUMMARY if m["model"] == "physical" else ())
+    rows = SUMMARY + (PHYSICAL_SUMMARY if entry.controlled else ())
     for key, fmt in rows:
         value = m[key]
         text = "-" if value is None else fmt.format(value)
@@ -423,7 +426,7 @@ def _render_saved(args) -> int:
         if path.exists() and not args.force:
             raise ScenarioError(f"{path}: already exists (use --force to replace it)")
     m = result.metrics
-    label = m["model"] if m["model"] == "ideal" else f"physical {m.get('controller', '')}".strip()
+    label = get_model(m["model"]).label(m.get("controller", ""), sep=" ").strip()
     for path, opt in zip(paths, options, strict=True):
         _render(result, path, opt, label)
     return 0

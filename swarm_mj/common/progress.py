@@ -15,9 +15,10 @@ _shared_counter = None  # a multiprocessing.Value in worker processes
 
 # Rough cost of one step of each kind of loop, relative to a physical-model
 # iteration (50 physics steps of a 4-vehicle swarm, about 1.1 ms), so that one
-# bar over runs and renders moves at an even pace: an ideal iteration is mostly
-# the planner's 0.3 ms, a frame at 720p about 75 ms (docs/performance.md).
-WORK = {"ideal": 0.3, "physical": 1.0, "frame": 70.0}
+# bar over runs and renders moves at an even pace: a frame at 720p about 75 ms
+# (docs/performance.md). A model's iteration: its `weight` in swarm_mj/sim/models.py
+# (an ideal iteration is mostly the planner's 0.3 ms).
+WORK = {"frame": 70.0}
 
 
 def report_to(counter) -> None:

@@ -1,4 +1,4 @@
-"""Running a scenario: the ideal (integrator) model, and the result it returns."""
+"""Running a scenario on a model (swarm_mj/sim/models.py), and the result it returns."""
 
 from __future__ import annotations
 
@@ -12,23 +12,15 @@ import numpy as np
 
 from swarm_mj.common.files import staged_folder
 from swarm_mj.common.paths import vehicle_path
-from swarm_mj.common.progress import WORK, Progress
+from swarm_mj.common.progress import Progress
 from swarm_mj.planning.planner import Planner, obstacle_set
 from swarm_mj.planning.trajectories import duration
-from swarm_mj.scenario import Scenario, ScenarioError, WindSpec, load_scenario
+from swarm_mj.scenario import Scenario, ScenarioError, load_scenario
 from swarm_mj.sim import metrics as m
-from swarm_mj.sim.faults import Sensor
-from swarm_mj.sim.record import IterationRecord
+from swarm_mj.sim.models import MODELS  # noqa: F401  (re-exported: `choices=MODELS`)
+from swarm_mj.sim.models import model as get_model
 from swarm_mj.sim.start import initial_positions
-from swarm_mj.sim.streams import (
-    STREAM_LEADER,
-    STREAM_LINKS,
-    STREAM_NOISE,
-    STREAM_START,
-    random_streams,
-)
-
-MODELS = ("ideal", "physical")
+from swarm_mj.sim.streams import STREAM_START, random_streams
 
 
 class Interrupted(KeyboardInterrupt):
@@ -159,31 +151,20 @@ def simulate(
         raise ValueError("overrides apply when loading: pass a name or path, or use load_scenario")
     if seed is not None:
         scenario = with_seed(scenario, seed)
-    if model not in MODELS:
-        raise ScenarioError(f"model: {model!r} is not one of {', '.join(MODELS)}")
+    entry = get_model(model)
 
     radius = vehicle_radius(scenario)
-    if model == "physical":
-        from swarm_mj.sim.physical import check_vehicle, physical_scenario
-
-        check_vehicle(scenario)
-
-        scenario = physical_scenario(scenario)
+    scenario = entry.prepare(scenario)
     streams = random_streams(scenario.seed)
     x = initial_positions(scenario, streams[STREAM_START], radius)
     setup_s = time.perf_counter() - t_setup
 
     bar = None
     if progress:
-        bar = Progress(scenario.iterations, f"{scenario.name} ({model})", weight=WORK[model])
+        bar = Progress(scenario.iterations, f"{scenario.name} ({model})", weight=entry.weight)
     t_loop = time.perf_counter()
     try:
-        if model == "ideal":
-            flight = run_ideal(scenario, x, streams, bar)
-        else:
-            from swarm_mj.sim.physical import run_physical
-
-            flight = run_physical(scenario, controller, x, streams, bar)
+        flight = entry.run(scenario, x, streams, bar, controller)
     finally:
         if bar is not None:
             bar.close()
@@ -202,41 +183,6 @@ def simulate(
     if status["status"] == "interrupted":
         raise Interrupted(result)
     return result
-
-
-def run_ideal(scenario: Scenario, x0: np.ndarray, streams, bar):
-    """The paper's integrator model: every agent reaches its waypoint (eq 1),
-    computed from its measured position (with `faults.position_noise`).
-    Returns (trajectory, planner, status, None, extra)."""
-    dt = scenario.planner.dt
-    planner = Planner(scenario, x0, streams[STREAM_LEADER], streams[STREAM_LINKS])
-    record = IterationRecord(scenario.iterations, scenario.agents, dt, x0)
-    # No delay: an integrator knows where it is (where it was sent), and a
-    # delayed copy of its own position would feed back as a spurious dynamic.
-    sensor = Sensor(
-        x0,
-        None,
-        position_noise=scenario.faults.position_noise,
-        velocity_noise=0.0,
-        delay=0,
-        rng=streams[STREAM_NOISE],
-    )
-    status: dict[str, Any] = {"status": "ok"}
-    done = 0
-    try:
-        for k in range(scenario.iterations):
-            if bar is not None:
-                bar.update(k)
-            measured, _ = sensor.read(record.positions[k])
-            out = planner.step(measured)
-            record.step(k, out)
-            record.reached(k, out.positions, planner.active)
-            done = k + 1
-    except KeyboardInterrupt:
-        status = {"status": "interrupted", "iterations_completed": done}
-    if bar is not None:
-        bar.update(done)
-    return record.as_dict(planner.slots, done), planner, status, None, {}
 
 
 def final_target(scenario: Scenario, planner: Planner) -> np.ndarray:
@@ -443,22 +389,7 @@ def run_warnings(scenario: Scenario, model: str, metrics: dict[str, Any]) -> lis
             f"iteration {c['first_not_jointly_connected_iteration']}: consensus is not "
             "guaranteed there (faults.connectivity_horizon)"
         )
-    if model == "ideal":
-        ignored = [
-            name
-            for name, on in (
-                ("wind", f.wind != WindSpec()),
-                ("motor_degradation", bool(f.motor_degradation)),
-                ("velocity_noise", f.velocity_noise > 0),
-                ("measurement_delay", f.measurement_delay > 0),
-            )
-            if on
-        ]
-        if ignored:
-            out.append(
-                f"faults.{', faults.'.join(ignored)}: no effect in the ideal model (an "
-                "integrator has no forces, motors or velocity, and knows where it is)"
-            )
+    out += get_model(model).warnings(scenario)
     applied = metrics.get("measurement_delay_s")
     if applied is not None and abs(applied - f.measurement_delay) > 1e-12:
         out.append(

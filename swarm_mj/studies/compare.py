@@ -23,13 +23,14 @@ import numpy as np
 from controllers import CONTROLLERS
 from swarm_mj.common.files import staged_folder
 from swarm_mj.scenario import Scenario, ScenarioError, load_scenario
+from swarm_mj.sim.models import model as get_model
 from swarm_mj.sim.physical import FAR_FROM_REFERENCE, physical_defaults, physical_scenario
 from swarm_mj.sim.simulate import Result, simulate, status_detail, with_seed
 
 
 def run_label(model: str, controller: str | None = None) -> str:
     """ "ideal", "physical-lqr", "physical-pid": a run's name and folder."""
-    return "ideal" if model == "ideal" else f"physical-{controller}"
+    return get_model(model).label(controller)
 
 
 def deviation(ideal: dict, physical: dict, dt: float) -> dict[str, Any]:
@@ -115,7 +116,7 @@ class Comparison:
         out = {}
         for label, r in self.runs.items():
             model = ["--model", r.model]
-            if r.model == "physical":
+            if get_model(r.model).controlled:
                 model += ["--controller", r.metrics["controller"]]
             out[label] = shlex.join(base + model + ["--seed", str(self.scenario.seed)] + sets)
         return out
@@ -225,7 +226,7 @@ def compare(
     deviations = {
         label: deviation(ideal, r.trajectory, flown.planner.dt)
         for label, r in runs.items()
-        if r.model == "physical"
+        if get_model(r.model).controlled
     }
     added = physical_defaults(loaded)
     return Comparison(flown, runs, deviations, str(scenario), overrides, added)

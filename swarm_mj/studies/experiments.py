@@ -175,9 +175,10 @@ def task_work(task: Task) -> float:
     from swarm_mj.common.progress import WORK
     from swarm_mj.outputs.render import frame_count
     from swarm_mj.scenario import load_scenario
+    from swarm_mj.sim.models import MODELS
 
     s = load_scenario(task.scenario, list(task.overrides))
-    runs = WORK["ideal"] + WORK["physical"] * len(task.controllers)
+    runs = MODELS["ideal"].weight + MODELS["physical"].weight * len(task.controllers)
     seconds = s.iterations * s.planner.dt
     frames = sum(frame_count(seconds, o) for o in task.video_options)
     return s.iterations * runs + WORK["frame"] * frames * len(task.video_labels)

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from swarm_mj.common.files import write_atomic
+from swarm_mj.sim.models import model as get_model
 
 TABLE_FILE, SUMMARY_FILE = "results.csv", "summary.md"  # in a sweep's folder
 
@@ -93,7 +94,7 @@ def summary_markdown(spec, rows: list[dict], figures: list[str]) -> str:
         seed_text = (
             "seeds " + ", ".join(map(str, seeds[:10])) + (", ..." if len(seeds) > 10 else "")
         )
-    model = spec.model if spec.model == "ideal" else f"physical, {spec.controller}"
+    model = get_model(spec.model).label(spec.controller, sep=", ")
     lines = [
         f"# Sweep: {spec.name} ({model})",
         "",

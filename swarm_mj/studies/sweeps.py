@@ -63,7 +63,8 @@ from swarm_mj.scenario import (
     parse_value,
     read_scenario,
 )
-from swarm_mj.sim.simulate import MODELS, simulate, status_detail, vehicle_radius, versions
+from swarm_mj.sim.models import model as get_model
+from swarm_mj.sim.simulate import simulate, status_detail, vehicle_radius, versions
 from swarm_mj.studies.sweep_summary import SUMMARY_FILE, TABLE_FILE, value_text, write_summary
 
 SPEC_FILE = "sweep.json"
@@ -358,8 +359,10 @@ class Sweep:
     ) -> Sweep:
         from controllers import CONTROLLERS
 
-        if model not in MODELS:
-            raise SweepError(f"model: {model!r} is not one of {', '.join(MODELS)}")
+        try:
+            get_model(model)
+        except ScenarioError as exc:
+            raise SweepError(str(exc)) from None
         if controller not in CONTROLLERS:
             raise SweepError(f"controller: {controller!r} is not one of {', '.join(CONTROLLERS)}")
         raw, label = read_scenario(scenario)
@@ -389,10 +392,7 @@ class Sweep:
                 swarm = dataclasses.replace(scenario.swarm, vehicle=str(vehicle.resolve()))
                 scenario = scenario.replace(swarm=swarm)
             vehicle_radius(scenario)
-            if self.model == "physical":
-                from swarm_mj.sim.physical import check_vehicle
-
-                check_vehicle(scenario)
+            get_model(self.model).validate(scenario)
         except ScenarioError as exc:
             raise SweepError(f"grid cell {where}: {exc}" if where else str(exc)) from None
         return scenario

@@ -1,0 +1,48 @@
+"""The ideal model: the paper's integrator, every agent at its waypoint."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from swarm_mj.planning.planner import Planner
+from swarm_mj.scenario import Scenario
+from swarm_mj.sim.faults import Sensor
+from swarm_mj.sim.record import IterationRecord
+from swarm_mj.sim.streams import STREAM_LEADER, STREAM_LINKS, STREAM_NOISE
+
+
+def run_ideal(scenario: Scenario, x0: np.ndarray, streams, bar):
+    """The paper's integrator model: every agent reaches its waypoint (eq 1),
+    computed from its measured position (with `faults.position_noise`).
+    Returns (trajectory, planner, status, None, extra)."""
+    dt = scenario.planner.dt
+    planner = Planner(scenario, x0, streams[STREAM_LEADER], streams[STREAM_LINKS])
+    record = IterationRecord(scenario.iterations, scenario.agents, dt, x0)
+    # No delay: an integrator knows where it is (where it was sent), and a
+    # delayed copy of its own position would feed back as a spurious dynamic.
+    sensor = Sensor(
+        x0,
+        None,
+        position_noise=scenario.faults.position_noise,
+        velocity_noise=0.0,
+        delay=0,
+        rng=streams[STREAM_NOISE],
+    )
+    status: dict[str, Any] = {"status": "ok"}
+    done = 0
+    try:
+        for k in range(scenario.iterations):
+            if bar is not None:
+                bar.update(k)
+            measured, _ = sensor.read(record.positions[k])
+            out = planner.step(measured)
+            record.step(k, out)
+            record.reached(k, out.positions, planner.active)
+            done = k + 1
+    except KeyboardInterrupt:
+        status = {"status": "interrupted", "iterations_completed": done}
+    if bar is not None:
+        bar.update(done)
+    return record.as_dict(planner.slots, done), planner, status, None, {}
