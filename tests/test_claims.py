@@ -32,7 +32,7 @@ def test_consensus_method_meets_the_claim_on_95_percent_of_seeds(formation):
     assert both >= 0.95, (at20, at50, both)
 
 
-# The paper method does not meet the claim (see README, "Convergence"): these
+# The paper method does not meet the claim (docs/methods.md): these
 # floors hold it near its measured level (seeds 0-99: square 74%/70%, triangle
 # 87%/95%, snake 78%/64% at iterations 20/50, from scripts/convergence_study.py)
 # so that a change making it worse fails.

@@ -420,7 +420,7 @@ class MotorDegradation:
 
 @dataclass(frozen=True)
 class FaultSpec:
-    """Injected faults (see README, "Faults"); the defaults are a healthy swarm."""
+    """Injected faults (docs/faults.md); the defaults are a healthy swarm."""
 
     leader_loss_iteration: int | None = integer(
         None, lo=0, doc="iteration at which the leader is lost (< iterations)"

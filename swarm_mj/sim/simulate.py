@@ -217,7 +217,7 @@ def score(
     contacts: dict | None = None,
     status: dict | None = None,
 ) -> dict[str, Any]:
-    """The metrics of a recorded run (see README, "Metrics").
+    """The metrics of a recorded run (docs/metrics.md lists every key).
 
     `contacts`: collisions counted by the physics (MuJoCo's contacts); without
     them they are counted from the vehicle spheres along the trajectory.
