@@ -28,12 +28,17 @@ Linearised about hover, with the thrust lag tau (first-order, on every rotor):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.rows import clip_rows
-from controllers.vehicle import VehicleParams
+from controllers.compiled import WORK_COLUMNS, WORK_ROWS, decorators
+from controllers.reference import STATE as REFERENCE_STATE
+from controllers.rows import clip, row_scale
+from controllers.vehicle import VehicleParams, vehicle_params
+
+compiled, inlined = decorators(__file__)
 
 # Pole patterns, normalised to real parts of mean 1 (they are scaled to sum to
 # LAG_SPEEDUP / tau). Lateral: found by a search minimising the linear 2%
@@ -100,6 +105,28 @@ class PIDGains:
     position_period: float  # s
     angular_acceleration_limit: np.ndarray  # (3,) rad/s^2 the rate loop may ask, body axes
 
+    @property
+    def position_gains(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(kp, kd, ki), each (3,) per axis [x, y, z], of the position loop."""
+        kp, kd, ki = (
+            np.array([lat, lat, vert])
+            for lat, vert in zip(self.lateral, self.vertical, strict=True)
+        )
+        return kp, kd, ki
+
+    def position_limit(self) -> tuple[float, float]:
+        """m, horizontal and vertical: where the position error is clipped
+        (kp e = kd v at ERROR_LIMITS' approach speed, as it is now)."""
+        speed = ERROR_LIMITS["approach_speed"]
+        return (
+            speed * self.lateral[1] / self.lateral[0],
+            speed * self.vertical[1] / self.vertical[0],
+        )
+
+    def position_every(self, dt: float) -> int:
+        """Physics steps of `dt` per run of the position loop."""
+        return max(1, round(self.position_period / dt))
+
 
 def design_pid(params: VehicleParams, position_rate: float = POSITION_RATE) -> PIDGains:
     """Place the poles of the cascade for the vehicle `params` (from its MJCF)."""
@@ -164,35 +191,207 @@ def angular_acceleration_authority(params: VehicleParams) -> np.ndarray:
     return (margin @ lever) / np.diag(params.inertia)
 
 
-def _sqrt_controller(error: np.ndarray, gain: np.ndarray, accel: np.ndarray) -> np.ndarray:
+def design(model) -> PIDGains:
+    """The registry's design (controllers/__init__.py): `design_pid` on the model's parameters."""
+    return design_pid(vehicle_params(model))
+
+
+# Per vehicle: the reference (controllers/reference.py), the position error's
+# integral, the position loop's held output (acceleration and desired body z),
+# the last gyro reading and the last vertical velocity.
+STATE = [
+    *REFERENCE_STATE[:3],
+    ("integral", "f8", 3),
+    ("held_acc", "f8", 3),
+    ("b3_des", "f8", 3),
+    ("last_rate", "f8", 3),
+    ("last_vz", "f8"),
+]
+# The cascade's constants (one record): the gains, and the limits of this
+# module as they are when the record is filled (`fill_constants`).
+CONSTANTS = [
+    ("pid_kp", "f8", 3),
+    ("pid_kd", "f8", 3),
+    ("pid_ki", "f8", 3),
+    ("pid_ka", "f8", 3),
+    ("pid_kr", "f8", 3),
+    ("pid_alpha", "f8", 3),  # angular acceleration limit
+    ("pid_brake", "f8", 3),  # angular acceleration the attitude loop plans to brake with
+    ("pid_inertia", "f8", (3, 3)),
+    ("pid_lateral_limit", "f8"),
+    ("pid_vertical_limit", "f8"),
+    ("pid_position_every", "f8"),
+    ("pid_kdd", "f8"),
+    ("pid_kdd_z", "f8"),
+    ("pid_mass", "f8"),
+    ("pid_gravity", "f8"),
+    ("pid_dt", "f8"),
+    ("pid_velocity_limit", "f8"),
+    ("pid_feedforward_limit", "f8"),  # g
+    ("pid_tilt_limit", "f8"),  # g
+    ("pid_integral_speed", "f8"),
+    ("pid_integral_limit", "f8"),  # g
+]
+
+
+def fill_constants(record, gains: PIDGains, dt: float) -> None:
+    """Write the cascade's `CONSTANTS` into `record` (any record that has them):
+    the gains', and this module's limits as they are now."""
+    p = gains.params
+    record["pid_kp"], record["pid_kd"], record["pid_ki"] = gains.position_gains
+    record["pid_ka"], record["pid_kr"] = gains.attitude, gains.rate
+    record["pid_alpha"] = gains.angular_acceleration_limit
+    record["pid_brake"] = BRAKE_SHARE * gains.angular_acceleration_limit
+    record["pid_inertia"] = p.inertia
+    record["pid_lateral_limit"], record["pid_vertical_limit"] = gains.position_limit()
+    record["pid_position_every"] = gains.position_every(dt)
+    record["pid_kdd"], record["pid_kdd_z"] = gains.rate_derivative, gains.vertical_acceleration
+    record["pid_mass"], record["pid_gravity"], record["pid_dt"] = p.mass, p.gravity, dt
+    record["pid_velocity_limit"] = ERROR_LIMITS["velocity"]
+    record["pid_feedforward_limit"] = ERROR_LIMITS["feedforward"]
+    record["pid_tilt_limit"] = ERROR_LIMITS["tilt_acceleration"]
+    record["pid_integral_speed"] = INTEGRAL_SPEED
+    record["pid_integral_limit"] = INTEGRAL_LIMIT
+
+
+def constants(gains: PIDGains, dt: float) -> np.ndarray:
+    """A record (1,) of `CONSTANTS` for `gains` stepped every `dt`."""
+    out = np.zeros(1, np.dtype(CONSTANTS))
+    fill_constants(out[0], gains, dt)
+    return out
+
+
+@inlined
+def pid_position_loop(s, c, pos, vel, first, work):
+    """The position loop of vehicle `s`: its integral, held acceleration and
+    desired body z; `first`: no last vertical velocity yet. Scratch rows 7-10."""
+    g = c.pid_gravity
+    lat, vert = c.pid_lateral_limit, c.pid_vertical_limit
+    e = work[7]
+    for a in range(3):
+        e[a] = s.ref_p[a] - pos[a]
+    inside_xy = math.sqrt(e[0] * e[0] + e[1] * e[1]) < lat
+    inside = (inside_xy, inside_xy, abs(e[2]) < vert)
+    k = row_scale(e[0], e[1], 0.0, lat)
+    e[0] *= k
+    e[1] *= k
+    e[2] = clip(e[2], -vert, vert)
+    de = work[8]
+    for a in range(3):
+        de[a] = s.ref_v[a] - vel[a]
+    k = row_scale(de[0], de[1], de[2], c.pid_velocity_limit)
+    period = c.pid_position_every * c.pid_dt
+    for a in range(3):
+        de[a] *= k
+        integral = s.integral[a]
+        if inside[a] and abs(de[a]) < c.pid_integral_speed:
+            integral = integral + e[a] * period
+        bound = c.pid_integral_limit * g / c.pid_ki[a]
+        s.integral[a] = clip(integral, -bound, bound)
+    k = row_scale(s.ref_a[0], s.ref_a[1], s.ref_a[2], c.pid_feedforward_limit * g)
+    ff = work[9]
+    acc = work[10]
+    for a in range(3):
+        ff[a] = s.ref_a[a] * k
+        acc[a] = ff[a] + c.pid_kp[a] * e[a] + c.pid_kd[a] * de[a] + c.pid_ki[a] * s.integral[a]
+    # The measured vertical acceleration, from the velocity over one period.
+    a_z = 0.0 if first else (vel[2] - s.last_vz) / period
+    s.last_vz = vel[2]
+    acc[2] += c.pid_kdd_z * (ff[2] - a_z)
+    # Bounded tilt: the horizontal part is clipped, the vertical kept.
+    k = row_scale(acc[0], acc[1], 0.0, c.pid_tilt_limit * g)
+    acc[0] *= k
+    acc[1] *= k
+    acc[2] = max(acc[2], -0.9 * g)  # never ask to fall freely or invert
+    b = (acc[0], acc[1], acc[2] + g)
+    norm = math.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2])
+    for a in range(3):
+        s.held_acc[a] = acc[a]
+        s.b3_des[a] = b[a] / norm
+
+
+@inlined
+def sqrt_controller(error, gain, accel):
     """Rate command gain * error near zero, and beyond where that would ask for
     more angular acceleration than `accel` to stop in time, the rate from which
     `accel` stops exactly at zero error: sqrt(2 accel (|e| - d/2)), d = accel / gain^2.
     (ArduPilot's sqrt_controller; continuous in value and slope at |e| = d.)"""
     linear = accel / gain**2
-    mag = np.abs(error)
-    shaped = np.sign(error) * np.sqrt(2.0 * accel * np.maximum(mag - 0.5 * linear, 0.0))
-    return np.where(mag <= linear, gain * error, shaped)
+    mag = abs(error)
+    if mag <= linear:
+        return gain * error
+    return math.copysign(1.0, error) * math.sqrt(2.0 * accel * max(mag - 0.5 * linear, 0.0))
 
 
-def _attitude_error(rot: np.ndarray, b3_des: np.ndarray) -> np.ndarray:
-    """Tilt-prioritised attitude error (N, 3), body frame: roll/pitch turning the
-    body z axis onto `b3_des` (N, 3), and the yaw error to heading zero.
+@inlined
+def attitude_error(rot, b3_des, err):
+    """Tilt-prioritised attitude error (3,) into `err`, body frame: roll/pitch
+    turning the body z axis onto `b3_des`, and the yaw error to heading zero.
 
     Tilt and yaw are kept apart (as in Brescianini and D'Andrea's tilt-prioritised
     control): a yaw error, which the rotors correct slowly and the mixer sheds
     first, must not leak into the roll/pitch the vehicle needs to stay up.
     """
-    b3 = rot[:, :, 2]
-    axis = np.cross(b3, b3_des)  # world frame, perpendicular to b3
-    sin = np.linalg.norm(axis, axis=1)
-    cos = np.einsum("ni,ni->n", b3, b3_des)
-    angle = np.arctan2(sin, cos)
-    tilt = axis * (angle / np.maximum(sin, 1e-12))[:, None]
-    tilt = np.einsum("nji,nj->ni", rot, tilt)  # into the body frame; its z part is zero
-    yaw = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
-    tilt[:, 2] = -yaw
-    return tilt
+    b3 = (rot[0, 2], rot[1, 2], rot[2, 2])
+    d = (b3_des[0], b3_des[1], b3_des[2])
+    axis = (  # world frame, perpendicular to b3
+        b3[1] * d[2] - b3[2] * d[1],
+        b3[2] * d[0] - b3[0] * d[2],
+        b3[0] * d[1] - b3[1] * d[0],
+    )
+    sin = math.sqrt(axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2])
+    cos = b3[0] * d[0] + b3[1] * d[1] + b3[2] * d[2]
+    k = math.atan2(sin, cos) / max(sin, 1e-12)
+    for a in range(2):  # into the body frame; its z part is zero
+        err[a] = (rot[0, a] * axis[0] + rot[1, a] * axis[1] + rot[2, a] * axis[2]) * k
+    err[2] = -math.atan2(rot[1, 0], rot[0, 0])
+
+
+@inlined
+def pid_update(s, c, pos, rot, vel, rate, run_position, first, out, work):
+    """The cascade for vehicle `s`: the wrench (T, tx, ty, tz) into `out` (4,),
+    from position, orientation (3, 3), velocity and body rate; the position
+    loop runs when `run_position`; `first`: the cascade's first step (no last
+    readings). Scratch rows 7-14 of `work`."""
+    if run_position:
+        pid_position_loop(s, c, pos, vel, first, work)
+    g = c.pid_gravity
+    # Thrust along the present body z: the projection tilts lift into the
+    # asked-for direction and compensates the loss of lift when tilted.
+    thrust = c.pid_mass * (
+        s.held_acc[0] * rot[0, 2] + s.held_acc[1] * rot[1, 2] + (s.held_acc[2] + g) * rot[2, 2]
+    )
+    err = work[11]
+    attitude_error(rot, s.b3_des, err)
+    alpha = work[12]
+    for a in range(3):
+        rate_cmd = sqrt_controller(err[a], c.pid_ka[a], c.pid_brake[a])
+        # The gyro's derivative: the angular acceleration the rotors now give.
+        last = rate[a] if first else s.last_rate[a]
+        value = c.pid_kr[a] * (rate_cmd - rate[a]) - c.pid_kdd * (rate[a] - last) / c.pid_dt
+        alpha[a] = clip(value, -c.pid_alpha[a], c.pid_alpha[a])
+        s.last_rate[a] = rate[a]
+    jw = work[13]
+    ja = work[14]
+    for a in range(3):
+        jw[a] = 0.0
+        ja[a] = 0.0
+        for b in range(3):
+            jw[a] += c.pid_inertia[a, b] * rate[b]
+            ja[a] += c.pid_inertia[a, b] * alpha[b]
+    out[0] = max(thrust, 0.0)
+    out[1] = ja[0] + (rate[1] * jw[2] - rate[2] * jw[1])
+    out[2] = ja[1] + (rate[2] * jw[0] - rate[0] * jw[2])
+    out[3] = ja[2] + (rate[0] * jw[1] - rate[1] * jw[0])
+
+
+@compiled
+def _update(st, constants, position, rot, velocity, rate, run_position, first, out):
+    c = constants[0]
+    work = np.empty((WORK_ROWS, WORK_COLUMNS))
+    for i in range(st.shape[0]):
+        pid_update(st[i], c, position[i], rot[i], velocity[i], rate[i], run_position, first,
+                   out[i], work)  # fmt: skip
 
 
 class PIDController:
@@ -200,64 +399,22 @@ class PIDController:
 
     The position loop runs every `position_period` (rounded to whole physics
     steps) and its thrust and attitude are held in between; the attitude and
-    rate loops run every step.
+    rate loops run every step (`pid_update` over the vehicles).
     """
 
     def __init__(self, gains: PIDGains, n: int, dt: float):
         self.gains = gains
         self.dt = dt
-        self.position_every = max(1, round(gains.position_period / dt))
-        self.integral = np.zeros((n, 3))
-        self._acceleration = np.zeros((n, 3))  # held output of the position loop
-        self._b3_des = np.tile([0.0, 0.0, 1.0], (n, 1))
+        self.position_every = gains.position_every(dt)
+        self.position_limit = gains.position_limit()  # m, horizontal and vertical
+        self.state = np.zeros(n, np.dtype(STATE))
+        self.state["b3_des"][:, 2] = 1.0
+        self.constants = constants(gains, dt)
         self._steps = 0
-        self._last_rate: np.ndarray | None = None
-        self._last_vz: np.ndarray | None = None
-        # Per-axis gains [x, y, z] of the position loop.
-        self._kp, self._kd, self._ki = (
-            np.array([lat, lat, vert])
-            for lat, vert in zip(gains.lateral, gains.vertical, strict=True)
-        )
-        speed = ERROR_LIMITS["approach_speed"]
-        self.position_limit = (  # m, horizontal and vertical
-            speed * gains.lateral[1] / gains.lateral[0],
-            speed * gains.vertical[1] / gains.vertical[0],
-        )
 
-    def _position_loop(self, position, velocity, p_ref, v_ref, a_ref) -> None:
-        g = self.gains
-        grav = g.params.gravity
-        e = p_ref - position
-        lateral_limit, vertical_limit = self.position_limit
-        inside = np.column_stack(
-            [
-                np.repeat(np.linalg.norm(e[:, :2], axis=1, keepdims=True) < lateral_limit, 2, 1),
-                np.abs(e[:, 2:]) < vertical_limit,
-            ]
-        )
-        e[:, :2] = clip_rows(e[:, :2], lateral_limit)
-        e[:, 2] = np.clip(e[:, 2], -vertical_limit, vertical_limit)
-        de = clip_rows(v_ref - velocity, ERROR_LIMITS["velocity"])
-        inside &= np.abs(de) < INTEGRAL_SPEED
-        kp, kd, ki = self._kp, self._kd, self._ki
-        period = self.position_every * self.dt
-        self.integral = np.where(inside, self.integral + e * period, self.integral)
-        bound = INTEGRAL_LIMIT * grav / ki
-        self.integral = np.clip(self.integral, -bound, bound)
-        a_ff = clip_rows(a_ref, ERROR_LIMITS["feedforward"] * grav)
-        a = a_ff + kp * e + kd * de + ki * self.integral
-        # The measured vertical acceleration, from the velocity over one period.
-        vz = velocity[:, 2].copy()
-        a_z = np.zeros_like(vz) if self._last_vz is None else (vz - self._last_vz) / period
-        self._last_vz = vz
-        a[:, 2] += g.vertical_acceleration * (a_ff[:, 2] - a_z)
-        # Bounded tilt: the horizontal part is clipped, the vertical kept.
-        a[:, :2] = clip_rows(a[:, :2], ERROR_LIMITS["tilt_acceleration"] * grav)
-        a[:, 2] = np.maximum(a[:, 2], -0.9 * grav)  # never ask to fall freely or invert
-        self._acceleration = a
-        b3 = a + [0.0, 0.0, grav]
-        b3 /= np.linalg.norm(b3, axis=1, keepdims=True)
-        self._b3_des = b3
+    @property
+    def integral(self) -> np.ndarray:
+        return self.state["integral"].copy()
 
     def update(self, position, rot, velocity, body_rate, p_ref, v_ref, a_ref) -> np.ndarray:
         """Wrench (N, 4): collective thrust (N) and body torques (N m), for the mixer.
@@ -265,26 +422,18 @@ class PIDController:
         position, velocity (N, 3) world; rot (N, 3, 3) body-to-world; body_rate
         (N, 3) body frame; references (N, 3).
         """
-        if self._steps % self.position_every == 0:
-            self._position_loop(position, velocity, p_ref, v_ref, a_ref)
+        st = self.state
+        st["ref_p"], st["ref_v"], st["ref_a"] = p_ref, v_ref, a_ref
+        out = np.empty((len(st), 4))
+        rows = [np.ascontiguousarray(x, dtype=float) for x in (position, rot, velocity, body_rate)]
+        _update(st, self.constants, *rows, self._steps % self.position_every == 0,
+                self._steps == 0, out)  # fmt: skip
         self._steps += 1
-        g, p = self.gains, self.gains.params
-        # Thrust along the present body z: the projection tilts lift into the
-        # asked-for direction and compensates the loss of lift when tilted.
-        thrust = p.mass * np.einsum(
-            "ni,ni->n", self._acceleration + [0, 0, p.gravity], rot[:, :, 2]
-        )
-        rate_cmd = _sqrt_controller(
-            _attitude_error(rot, self._b3_des),
-            g.attitude,
-            BRAKE_SHARE * g.angular_acceleration_limit,
-        )
-        # The gyro's derivative: the angular acceleration the rotors now give.
-        last = body_rate if self._last_rate is None else self._last_rate
-        self._last_rate = body_rate.copy()
-        alpha = g.rate * (rate_cmd - body_rate) - g.rate_derivative * (body_rate - last) / self.dt
-        limit = g.angular_acceleration_limit
-        alpha = np.clip(alpha, -limit, limit)
-        j_rate = body_rate @ p.inertia.T
-        torque = alpha @ p.inertia.T + np.cross(body_rate, j_rate)
-        return np.column_stack([np.maximum(thrust, 0.0), torque])
+        return out
+
+    def wrench(self, position, quat, rot, velocity, body_rate, thrust, p_ref, v_ref, a_ref):
+        """`update`, with the arguments every registered law's numpy form takes."""
+        return self.update(position, rot, velocity, body_rate, p_ref, v_ref, a_ref)
+
+
+Law = PIDController  # the registry's numpy form of the law (controllers/__init__.py)

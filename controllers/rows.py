@@ -1,20 +1,72 @@
-"""Row-wise helpers on (N, k) arrays shared by the controllers and the runner."""
+"""Row-wise helpers shared by the control laws: the norm clip of a vector,
+the clip of a number, a body's vertical; compiled (controllers/compiled.py),
+with the numpy forms over (N, k) arrays running the same functions."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from controllers.compiled import decorators
+
+compiled, inlined = decorators(__file__)
+
+
+@inlined
+def norm_scale(norm, limit):
+    """The factor that brings a vector of `norm` down to at most `limit`."""
+    return min(1.0, limit / max(norm, 1e-12))
+
+
+@inlined
+def row_scale(x, y, z, limit):
+    """`norm_scale` of the vector (x, y, z); z = 0.0 for a plane vector."""
+    return norm_scale(math.sqrt(x * x + y * y + z * z), limit)
+
+
+@inlined
+def clip(v, lo, hi):
+    return min(max(v, lo), hi)
+
+
+@inlined
+def z_up(q):
+    """World z component of the body z axis of the unit quaternion q (w, x, y, z)."""
+    return 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
+
+
+@compiled
+def _clip_rows(v, limit, out):
+    for i in range(v.shape[0]):
+        sq = 0.0
+        for j in range(v.shape[1]):
+            sq += v[i, j] * v[i, j]
+        k = norm_scale(math.sqrt(sq), limit)
+        for j in range(v.shape[1]):
+            out[i, j] = v[i, j] * k
+
+
+@compiled
+def _z_ups(q, out):
+    for i in range(q.shape[0]):
+        out[i] = z_up(q[i])
 
 
 def clip_rows(v: np.ndarray, limit: float | None) -> np.ndarray:
     """Each row of `v` (N, k) scaled down to norm at most `limit` (None: unchanged)."""
     if limit is None:
         return v
-    norm = np.sqrt(np.einsum("ni,ni->n", v, v))[:, None]
-    return v * np.minimum(1.0, limit / np.maximum(norm, 1e-12))
+    v = np.ascontiguousarray(v, dtype=float)
+    out = np.empty_like(v)
+    _clip_rows(v, float(limit), out)
+    return out
 
 
 def body_z_up(quat_wxyz: np.ndarray) -> np.ndarray:
     """(N,) world z component of each body's z axis (cos of its tilt; < 0 upside
     down), from unit quaternions (N, 4) in MuJoCo's w, x, y, z order."""
-    xy = quat_wxyz[:, 1:3]
-    return 1.0 - 2.0 * np.einsum("ni,ni->n", xy, xy)
+    q = np.ascontiguousarray(quat_wxyz, dtype=float)
+    out = np.empty(len(q))
+    _z_ups(q, out)
+    return out

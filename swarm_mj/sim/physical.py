@@ -17,9 +17,7 @@ import numpy as np
 
 from controllers import CONTROLLERS
 from controllers.estimator import ACCEL_NOISE, KalmanFilter
-from controllers.lqr import design_lqr, integrate_position_error, lqr_commands
 from controllers.mixer import mix
-from controllers.pid import PIDController, design_pid
 from controllers.reference import acceleration_limit
 from controllers.vehicle import VehicleError, vehicle_params
 from swarm_mj.common.paths import vehicle_path
@@ -126,7 +124,7 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
     mujoco.mj_forward(model, data)
 
     params = vehicle_params(vehicle)
-    design = design_lqr(vehicle) if controller == "lqr" else design_pid(params)
+    design = CONTROLLERS[controller].design(vehicle)
     adr = np.column_stack([scene.qpos_adr, scene.qvel_adr, scene.body_ids])
     loop = FlightLoop(
         controller,
@@ -248,7 +246,7 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
             loop.new_waypoint(out.positions)
             if sensing:
                 loop.measured[:, :3], loop.measured[:, 3:] = position, velocity
-            loop.step(False, True, sensing, False)  # score, control, measured, check
+            loop.step(score=False, control=True, measured=sensing, check=False)
             if flying:
                 # The period in compiled code, MuJoCo's step included; back
                 # here only for what needs Python (see kernels.fly).
@@ -272,7 +270,9 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
                     control = s < last  # the next step's commands; the last is the planner's
                     if sensing and control:
                         loop.measured[:, :3], loop.measured[:, 3:] = measure()
-                    code, agent = flight_step(True, control, sensing, healthy)
+                    code, agent = flight_step(
+                        score=True, control=control, measured=sensing, check=healthy
+                    )
                     if after_step(k, step, code, agent):
                         break
             bad = _diverged_agent(data, scene.qpos_adr, scene.qvel_adr, warnings)
@@ -334,39 +334,24 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
 
 
 def make_controller(name: str, model, n: int, dt: float):
-    """The named controller for N vehicles, designed on the single-vehicle `model`:
-    a callable (position, quat, rot, velocity, rate, rotor thrust, p_ref, v_ref,
-    a_ref) -> rotor thrust commands (N, 4), through the mixer (when rotors
-    saturate, thrust and roll/pitch come first). `.params` is the vehicle's."""
-    return _LQRControl(model, n, dt) if name == "lqr" else _PIDControl(model, n, dt)
+    """The named controller (a name in `controllers.CONTROLLERS`) for N
+    vehicles, designed on the single-vehicle `model`: a callable (position,
+    quat, rot, velocity, rate, rotor thrust, p_ref, v_ref, a_ref) -> rotor
+    thrust commands (N, 4), through the mixer (when rotors saturate, thrust and
+    roll/pitch come first); the same compiled law the physical loop runs.
+    `.params` is the vehicle's."""
+    return _Control(CONTROLLERS.lookup(name), model, n, dt)
 
 
-class _LQRControl:
-    def __init__(self, model, n: int, dt: float):
-        self.design = design_lqr(model)
-        self.params = self.design.params
-        self.integral = np.zeros((n, 3))
-        self.dt = dt
-
-    def __call__(self, position, quat, rot, velocity, rate, thrust, p_ref, v_ref, a_ref):
-        cmd = lqr_commands(
-            self.design, position, quat, velocity, rate, thrust, p_ref, v_ref, a_ref, self.integral
-        )
-        self.integral = integrate_position_error(
-            self.design, self.integral, position, velocity, p_ref, v_ref, self.dt
-        )
-        return _mix(self.params, cmd @ self.params.allocation.T)
-
-
-class _PIDControl:
-    def __init__(self, model, n: int, dt: float):
+class _Control:
+    def __init__(self, entry, model, n: int, dt: float):
+        self.design = entry.design(model)
         self.params = vehicle_params(model)
-        self.pid = PIDController(design_pid(self.params), n, dt)
+        self.law = entry.load().Law(self.design, n, dt)
 
     def __call__(self, position, quat, rot, velocity, rate, thrust, p_ref, v_ref, a_ref):
-        return _mix(
-            self.params, self.pid.update(position, rot, velocity, rate, p_ref, v_ref, a_ref)
-        )
+        wrench = self.law.wrench(position, quat, rot, velocity, rate, thrust, p_ref, v_ref, a_ref)
+        return _mix(self.params, wrench)
 
 
 def _mix(p, wrench: np.ndarray) -> np.ndarray:
