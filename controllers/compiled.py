@@ -62,10 +62,18 @@ def decorators(file: str, depends: tuple[str, ...] = ()):
     )
 
 
-@functools.cache
 def _digest(files: tuple[str, ...]) -> str:
-    h = hashlib.sha256()
+    stats = []
     for path in files:
+        st = os.stat(path)
+        stats.append((path, st.st_mtime_ns, st.st_size))
+    return _digest_of(tuple(stats))
+
+
+@functools.cache
+def _digest_of(stats: tuple[tuple[str, int, int], ...]) -> str:
+    h = hashlib.sha256()
+    for path, _, _ in stats:
         h.update(path.encode())
         with open(path, "rb") as f:
             h.update(f.read())

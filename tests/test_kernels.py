@@ -1,16 +1,24 @@
-"""The compiled closed-loop step (swarm_mj/sim/kernels.py) against the numpy modules it
-transcribes: reference generator, LQR and PID laws, mixer, rotor wrench and lag,
-and the per-step scoring, over random states that drive every saturation."""
+"""The compiled closed loop (swarm_mj/sim/kernels.py) and the laws it composes.
 
+Each law is defined once (controllers/compiled.py): the numpy API and the
+loop run the same compiled functions. What is tested here: the laws against
+closed forms; the loop's composition of them (order, state, scoring) against
+the numpy API's; `fly` against the per-step path; limits and gains reaching
+the compiled code when a run begins; the disk cache's stamp covering the
+laws' files."""
+
+import math
 from types import SimpleNamespace
 
 import mujoco
 import numpy as np
 import pytest
 
-from controllers.lqr import design_lqr
-from controllers.pid import design_pid
+import swarm_mj
+from controllers import CONTROLLERS, UnknownController, compiled, lqr, pid
+from controllers.lqr import design_lqr, integrate_position_error
 from controllers.reference import ReferenceGenerator, acceleration_limit
+from controllers.rows import clip_rows
 from controllers.vehicle import vehicle_params
 from swarm_mj.common.paths import vehicle_path
 from swarm_mj.sim import kernels
@@ -19,6 +27,7 @@ from swarm_mj.sim.rotors import RotorForces, quat_to_mat
 
 N = 6
 PERIOD, STEPS = 0.1, 50
+TIMINGS = ("wall_time_s", "setup_time_s", "physical_setup_time_s", "versions")
 
 
 def _random_states(rng, n, count, start):
@@ -39,9 +48,21 @@ def _random_states(rng, n, count, start):
         yield qpos, qvel
 
 
+def _loop(controller, model, start, adr, dt, amax):
+    params = vehicle_params(model)
+    return kernels.FlightLoop(
+        controller, CONTROLLERS[controller].design(model), params, start, adr, dt, PERIOD,
+        1.5, amax, far=0.15, runaway_speed=50.0, runaway_distance=10.0,
+    )  # fmt: skip
+
+
 @pytest.mark.parametrize("vehicle", ["crazyflie", "research_quad"])
-@pytest.mark.parametrize("controller", ["lqr", "pid"])
-def test_compiled_step_matches_the_numpy_modules(vehicle, controller):
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_the_compiled_step_composes_the_laws_as_the_numpy_api_does(vehicle, controller):
+    """Reference, law, mixer, rotors and scoring, called one by one through the
+    numpy API, against the loop's one compiled call per step: the same
+    functions in the same order, so the same numbers, bit for bit, over random
+    states that drive every saturation (a lost vehicle, a weak motor)."""
     model = mujoco.MjModel.from_xml_path(str(vehicle_path(vehicle)))
     params = vehicle_params(model)
     dt = model.opt.timestep
@@ -55,21 +76,7 @@ def test_compiled_step_matches_the_numpy_modules(vehicle, controller):
     rotors = RotorForces(params, adr[:, 2], adr[:, 0], dt)
     rotors.efficiency = np.ones((N, 4))
     rotors.efficiency[2, 1] = 0.6
-    design = design_lqr(model) if controller == "lqr" else design_pid(params)
-    loop = kernels.FlightLoop(
-        controller,
-        design,
-        params,
-        start,
-        adr,
-        dt,
-        PERIOD,
-        1.5,
-        amax,
-        far=0.15,
-        runaway_speed=50.0,
-        runaway_distance=10.0,
-    )
+    loop = _loop(controller, model, start, adr, dt, amax)
     loop.efficiency[:] = rotors.efficiency
     live = np.ones(N, dtype=bool)
     live[4] = False  # a lost vehicle: its motors stop
@@ -91,22 +98,15 @@ def test_compiled_step_matches_the_numpy_modules(vehicle, controller):
             quat = qpos.reshape(N, 7)[:, 3:]
             vel, rate = qvel.reshape(N, 6)[:, :3], qvel.reshape(N, 6)[:, 3:]
             cmd = control(
-                pos,
-                quat,
-                quat_to_mat(quat),
-                vel,
-                rate,
-                rotors.thrust,
-                ref.position,
-                ref.velocity,
-                ref.acceleration,
-            )
+                pos, quat, quat_to_mat(quat), vel, rate, rotors.thrust,
+                ref.position, ref.velocity, ref.acceleration,
+            )  # fmt: skip
             rotors.apply(data, cmd)
             if s == 0:  # later steps' commands come with the last step's score
                 loop.bind(qpos, qvel, xfrc, warnings)
                 loop.step(score=False, control=True, measured=False, check=False)
-            np.testing.assert_allclose(xfrc, data.xfrc_applied, rtol=1e-10, atol=1e-13)
-            np.testing.assert_allclose(loop.thrust, rotors.thrust, rtol=1e-10, atol=1e-13)
+            np.testing.assert_array_equal(xfrc, data.xfrc_applied)
+            np.testing.assert_array_equal(loop.thrust, rotors.thrust)
             # The next state, then the reference's step and the score.
             qpos, qvel = next(states)
             err = qpos.reshape(N, 7)[:, :3] - ref.step()[0]
@@ -118,8 +118,162 @@ def test_compiled_step_matches_the_numpy_modules(vehicle, controller):
             loop.bind(qpos, qvel, xfrc, warnings)
             code, _ = loop.step(score=True, control=not last, measured=False, check=False)
             assert code == kernels.OK
-            np.testing.assert_allclose(loop.reference, ref.position, rtol=1e-12, atol=1e-12)
-            np.testing.assert_allclose(loop.error, err, rtol=1e-10, atol=1e-12)
+            np.testing.assert_array_equal(loop.reference, ref.position)
+            np.testing.assert_array_equal(loop.error, err)
     got = loop.accumulators()
-    assert got[0] == pytest.approx(sq_err, rel=1e-12)
+    assert got[0] == pytest.approx(sq_err, rel=1e-12)  # summed in another order
     assert got[1:] == (samples, far)
+
+
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_a_swarm_hovering_on_its_reference_stays_at_hover(controller):
+    """The closed form of hover: each body gets m g up and no torque, and the
+    rotors stay at the hover thrust."""
+    model = mujoco.MjModel.from_xml_path(str(vehicle_path("crazyflie")))
+    params = vehicle_params(model)
+    n, dt = 3, model.opt.timestep
+    start = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [0.0, 1.0, 2.0]])
+    adr = np.column_stack([7 * np.arange(n), 6 * np.arange(n), np.arange(n)])
+    loop = _loop(controller, model, start, adr, dt, acceleration_limit(params))
+    loop.new_waypoint(start)
+    qpos = np.concatenate([np.r_[p, 1.0, 0.0, 0.0, 0.0] for p in start])
+    qvel = np.zeros(6 * n)
+    xfrc = np.zeros((n, 6))
+    loop.bind(qpos, qvel, xfrc, np.zeros(8, dtype=np.int32))
+    for _ in range(5):
+        loop.step(score=True, control=True, measured=False, check=True)
+        weight = params.mass * params.gravity
+        np.testing.assert_allclose(xfrc[:, 2], weight, rtol=1e-9)
+        np.testing.assert_allclose(xfrc[:, [0, 1, 3, 4, 5]], 0.0, atol=1e-9 * weight)
+        np.testing.assert_allclose(loop.thrust, np.tile(params.hover_rotor_thrusts, (n, 1)))
+        np.testing.assert_array_equal(loop.error, 0.0)
+
+
+def test_the_rotor_lag_is_the_exact_first_order_step():
+    model = mujoco.MjModel.from_xml_path(str(vehicle_path("crazyflie")))
+    params = vehicle_params(model)
+    dt, tau = model.opt.timestep, params.motor_tau
+    rotors = RotorForces(params, np.array([1, 2]), np.array([0, 7]), dt)
+    rotors.lost = np.array([False, True])
+    hover = params.hover_rotor_thrusts
+    command = np.tile(hover * 1.1, (2, 1))
+    data = SimpleNamespace(qpos=np.tile([0, 0, 1, 1.0, 0, 0, 0], 2), xfrc_applied=np.zeros((3, 6)))
+    for k in range(1, 6):
+        rotors.apply(data, command)
+        decay = np.exp(-k * dt / tau)
+        np.testing.assert_allclose(rotors.thrust[0], command[0] + (hover - command[0]) * decay)
+        np.testing.assert_allclose(rotors.thrust[1], hover * decay)  # a lost vehicle's: to zero
+
+
+def test_the_lqr_integral_runs_inside_its_range_and_is_bounded():
+    model = mujoco.MjModel.from_xml_path(str(vehicle_path("crazyflie")))
+    design = design_lqr(model)
+    ref = np.zeros((3, 3))
+    position = np.array([[0.01, -0.02, 0.0], [1.0, 0.0, 0.0], [0.01, 0.0, 0.0]])
+    velocity = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.5, 0.0]])
+    got = integrate_position_error(design, np.zeros((3, 3)), position, velocity, ref, ref, 0.1)
+    np.testing.assert_array_equal(got[0], position[0] * 0.1)  # inside: e dt
+    np.testing.assert_array_equal(got[1], 0.0)  # a position error beyond the limit
+    np.testing.assert_array_equal(got[2], [0.01 * 0.1, 0.0, 0.0])  # too fast in y only
+    bound = lqr.INTEGRAL_LIMIT * design.integral_time
+    big = integrate_position_error(
+        design, np.full((3, 3), 2 * bound), position, velocity, ref, ref, 0.1
+    )
+    np.testing.assert_array_equal(big, bound)
+
+
+def test_the_row_clip_scales_to_the_limit_and_keeps_the_direction():
+    rng = np.random.default_rng(3)
+    v = rng.normal(0, 2, (200, 3))
+    out = clip_rows(v, 1.5)
+    norms = np.linalg.norm(v, axis=1)
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), np.minimum(norms, 1.5))
+    np.testing.assert_allclose(out * norms[:, None], v * np.linalg.norm(out, axis=1)[:, None])
+    assert clip_rows(v, None) is v
+
+
+FLY_CASES = [
+    ("tracking-sinusoidal", "lqr"),
+    ("tracking-sinusoidal", "pid"),
+    ("formation-square", "lqr"),
+    ("corridor", "pid"),
+]
+
+
+@pytest.mark.parametrize(("scenario", "controller"), FLY_CASES)
+def test_fly_equals_the_per_step_path(monkeypatch, scenario, controller):
+    """`fly` (whole periods compiled, MuJoCo's C step called from them) and the
+    per-step path (MuJoCo stepped from Python, `FlightLoop.step` once a step)
+    run the same compiled step on the same state in the same order: metrics
+    and trajectories equal bit for bit."""
+    overrides = {"iterations": 20}
+    flown = swarm_mj.simulate(scenario, "physical", overrides=overrides, controller=controller)
+    monkeypatch.setattr(kernels, "mj_step_address", lambda: None)
+    calls = []
+    real = kernels.FlightLoop.step
+    monkeypatch.setattr(
+        kernels.FlightLoop, "step", lambda self, **flags: calls.append(1) or real(self, **flags)
+    )
+    stepped = swarm_mj.simulate(scenario, "physical", overrides=overrides, controller=controller)
+    assert len(calls) > 20 * 50  # it did run per step
+    a = {k: v for k, v in flown.metrics.items() if k not in TIMINGS}
+    b = {k: v for k, v in stepped.metrics.items() if k not in TIMINGS}
+    assert a == b
+    assert flown.trajectory.keys() == stepped.trajectory.keys()
+    for key, value in flown.trajectory.items():
+        np.testing.assert_array_equal(value, stepped.trajectory[key], err_msg=key)
+
+
+@pytest.mark.parametrize(
+    ("module", "name", "value"),
+    [
+        (lqr, "INTEGRAL_LIMIT", 0.0),  # no integral action
+        (pid, "INTEGRAL_LIMIT", 0.0),
+        (lqr, "ERROR_LIMITS", {**lqr.ERROR_LIMITS, "position": 0.02}),
+    ],
+    ids=["lqr-integral", "pid-integral", "lqr-position"],
+)
+def test_a_limit_changed_at_run_time_changes_the_flight(monkeypatch, module, name, value):
+    """Limits reach the compiled loop as fields of its constants, filled when a
+    run begins: a change to the controller module's limit changes the physical
+    flight (cached compiled code notwithstanding), and undoing it restores it."""
+    controller = "lqr" if module is lqr else "pid"
+
+    def rmse():
+        m = swarm_mj.simulate(
+            "tracking-sinusoidal", "physical", overrides={"iterations": 20}, controller=controller
+        ).metrics
+        return m["tracking_rmse"], m["leader_tracking_rmse"]
+
+    before = rmse()
+    monkeypatch.setattr(module, name, value)
+    changed = rmse()
+    monkeypatch.undo()
+    assert changed != before
+    assert rmse() == before
+
+
+def test_the_cache_stamp_covers_the_files_a_law_calls_into(tmp_path):
+    """numba's cache sees only the cached function's own file; the laws' stamp
+    also covers the controllers package and the declared dependencies."""
+    law, other = tmp_path / "law.py", tmp_path / "other.py"
+    law.write_text("x = 1\n")
+    other.write_text("y = 1\n")
+    compiled.decorators(str(law), depends=(str(other),))
+    before = compiled.laws_digest(str(law))
+    assert compiled.laws_digest(str(law)) == before
+    other.write_text("y = 2  # a changed law\n")
+    assert compiled.laws_digest(str(law)) != before
+    assert compiled.laws_digest(kernels.__file__) != compiled.laws_digest(lqr.__file__)
+    stamp = kernels.step._cache._impl.locator.get_source_stamp()
+    assert stamp[1] == compiled.laws_digest(kernels.__file__)
+
+
+def test_the_registry_names_the_controllers_and_refuses_others():
+    assert list(CONTROLLERS) == ["lqr", "pid"] and "pid" in CONTROLLERS
+    assert {CONTROLLERS[c].code for c in CONTROLLERS} == {kernels.LQR, kernels.PID}
+    with pytest.raises(UnknownController, match=r"^controller: 'mpc' is not one of lqr, pid$"):
+        CONTROLLERS.lookup("mpc")
+    model = mujoco.MjModel.from_xml_path(str(vehicle_path("crazyflie")))
+    assert isinstance(CONTROLLERS["pid"].design(model), pid.PIDGains)
+    assert math.isfinite(CONTROLLERS["lqr"].design(model).integral_time)

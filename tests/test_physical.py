@@ -102,9 +102,9 @@ def test_a_diverging_run_stops_and_says_so(monkeypatch, path):
         monkeypatch.setattr(kernels, "mj_step_address", lambda: None)
         real = FlightLoop.step
 
-        def broken(self, score, control, measured, check):  # a controller that blows up
-            out = real(self, score, control, measured, check)
-            broken.calls += control
+        def broken(self, **flags):  # a controller that blows up
+            out = real(self, **flags)
+            broken.calls += flags["control"]
             if broken.calls > 300:
                 self.thrust[:] = np.nan  # the rotors follow a NaN command
             return out
