@@ -19,6 +19,8 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from controllers import CONTROLLERS
+
 NOISE_AND_WIND = {
     "faults.position_noise": 0.02,
     "faults.wind.force": [0.03, 0.0, 0.0],
@@ -90,11 +92,11 @@ def table(rows: list[dict]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--controller", choices=("lqr", "pid", "both"), default="both")
+    parser.add_argument("--controller", choices=(*CONTROLLERS, "both"), default="both")
     parser.add_argument("--workers", type=int, default=0, help="default: one per core")
     parser.add_argument("--out", type=Path, help="also write the table to this file")
     args = parser.parse_args(argv)
-    controllers = ("lqr", "pid") if args.controller == "both" else (args.controller,)
+    controllers = tuple(CONTROLLERS) if args.controller == "both" else (args.controller,)
     jobs = [(case, c) for case in CASES for c in controllers]
     workers = args.workers or multiprocessing.cpu_count()
     start = time.perf_counter()

@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     controllers = [c for c in args.controllers.split(",") if c]
     bad = [c for c in controllers if c not in CONTROLLERS]
     if bad:
-        print(f"error: --controllers: {bad[0]!r} is not one of {', '.join(CONTROLLERS)}")
+        print(f"error: {CONTROLLERS.unknown(bad[0], '--controllers')}")
         return 2
     rows = []
     header = (

@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     controllers = [c for c in args.controllers.split(",") if c]
     for c in controllers:
         if c not in CONTROLLERS:
-            print(f"error: --controllers: {c!r} is not one of {', '.join(CONTROLLERS)}")
+            print(f"error: {CONTROLLERS.unknown(c, '--controllers')}")
             return 2
     rows = []
     if not args.json:

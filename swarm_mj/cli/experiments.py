@@ -100,7 +100,7 @@ def tasks_from_args(experiment: Experiment, args, root: Path) -> list[Task]:
             if v not in short:
                 raise ScenarioError(f"--only: {v!r} is not one of {', '.join(short)}")
         names = [short[v] for v in chosen]
-    controllers = CONTROLLERS if args.controller == "both" else (args.controller,)
+    controllers = tuple(CONTROLLERS) if args.controller == "both" else (args.controller,)
     return make_tasks(
         experiment,
         root,

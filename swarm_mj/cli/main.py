@@ -435,7 +435,7 @@ def _compare(args) -> int:
     out = args.out if args.out is not None else Path(f"compare-{Path(args.scenario).stem}")
     options = video_options(args)
     check_out(out, args.force)
-    controllers = CONTROLLERS if args.controller == "both" else (args.controller,)
+    controllers = tuple(CONTROLLERS) if args.controller == "both" else (args.controller,)
     comparison = compare(
         args.scenario, controllers, seed=args.seed, overrides=args.set, progress=True
     )

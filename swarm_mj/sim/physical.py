@@ -102,7 +102,7 @@ def run_physical(scenario: Scenario, controller: str, x0: np.ndarray, streams, p
     t_setup = time.perf_counter()
 
     if controller not in CONTROLLERS:
-        raise ScenarioError(f"controller: {controller!r} is not one of {', '.join(CONTROLLERS)}")
+        raise ScenarioError(CONTROLLERS.unknown(controller))
     path = vehicle_path(scenario.swarm.vehicle)
     vehicle = mujoco.MjModel.from_xml_path(str(path))
     timestep = scenario.physics.timestep or vehicle.opt.timestep

@@ -201,7 +201,7 @@ class Comparison:
 
 def compare(
     scenario: str | Path,
-    controllers: tuple[str, ...] = CONTROLLERS,
+    controllers: tuple[str, ...] = tuple(CONTROLLERS),
     *,
     seed: int | None = None,
     overrides: list[str] | tuple[str, ...] = (),
@@ -211,7 +211,7 @@ def compare(
     same scenario (a built-in name or a path) and seed."""
     for c in controllers:
         if c not in CONTROLLERS:
-            raise ScenarioError(f"controller: {c!r} is not one of {', '.join(CONTROLLERS)}")
+            raise ScenarioError(CONTROLLERS.unknown(c))
     overrides = tuple(overrides)
     loaded = load_scenario(scenario, list(overrides))
     if seed is not None:

@@ -129,7 +129,7 @@ def make_tasks(
     root: Path,
     *,
     names=None,
-    controllers: tuple[str, ...] = CONTROLLERS,
+    controllers: tuple[str, ...] = tuple(CONTROLLERS),
     seed: int | None = None,
     iterations: int | None = None,
     overrides=(),

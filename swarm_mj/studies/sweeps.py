@@ -361,7 +361,7 @@ class Sweep:
         if model not in MODELS:
             raise SweepError(f"model: {model!r} is not one of {', '.join(MODELS)}")
         if controller not in CONTROLLERS:
-            raise SweepError(f"controller: {controller!r} is not one of {', '.join(CONTROLLERS)}")
+            raise SweepError(CONTROLLERS.unknown(controller))
         raw, label = read_scenario(scenario)
         grid = parse_grid(grid)
         overrides = parse_overrides(overrides)
