@@ -27,7 +27,7 @@ import numba
 from numba.core import caching
 
 # Scratch rows of a step, (WORK_ROWS, WORK_COLUMNS): reference 0-6, control
-# laws 7-14, mixer 15-17, the loop's own 18-24. Allocated once per call: an
+# laws 7-14, mixer 15-17, the loop's own 18-22, rotors 23-24. Allocated once per call: an
 # allocation per vehicle would cost more than its arithmetic.
 WORK_ROWS, WORK_COLUMNS = 25, 16
 

@@ -21,13 +21,19 @@ BISECTIONS = 40  # halvings of the roll/pitch scale: 2^-40 is far below any roto
 # The mixer's constants (one record, R = 4 rotors): the allocation A (T, tx,
 # ty, tz = A @ rotor thrusts) and its inverse by rows (row c = column c of
 # inv(A): the rotor thrusts per unit of T, tx, ty, tz).
-CONSTANTS = [("mix_allocation", "f8", (4, 4)), ("mix_inverse", "f8", (4, 4))]
+# BISECTIONS as it is when the record is filled.
+CONSTANTS = [
+    ("mix_allocation", "f8", (4, 4)),
+    ("mix_inverse", "f8", (4, 4)),
+    ("mix_bisections", "i8"),
+]
 
 
 def fill_constants(record, allocation: np.ndarray) -> None:
     """Write the mixer's `CONSTANTS` into `record` (any record that has them)."""
     record["mix_allocation"] = allocation
     record["mix_inverse"] = np.linalg.inv(allocation).T
+    record["mix_bisections"] = BISECTIONS
 
 
 @inlined
@@ -67,7 +73,7 @@ def mix_one(wrench, c, lo, hi, out, work):
     c_lo, c_hi = _collective_range(scale, d_rp, inv, lo, hi)
     if c_lo > c_hi:
         a, b = 0.0, 1.0
-        for _ in range(BISECTIONS):
+        for _ in range(c.mix_bisections):
             mid = (a + b) / 2
             m_lo, m_hi = _collective_range(mid, d_rp, inv, lo, hi)
             if m_lo <= m_hi:
