@@ -17,9 +17,7 @@ import numpy as np
 
 from controllers import CONTROLLERS
 from controllers.estimator import ACCEL_NOISE, KalmanFilter
-from controllers.lqr import design_lqr, integrate_position_error, lqr_commands
 from controllers.mixer import mix
-from controllers.pid import PIDController, design_pid
 from controllers.reference import acceleration_limit
 from controllers.vehicle import VehicleError, vehicle_params
 from swarm_mj.common.paths import vehicle_path
@@ -101,8 +99,8 @@ def run_physical(
 
 
 def _design(controller: str, vehicle, params):
-    """The controller's design for the vehicle (`LQRDesign` or `PIDGains`)."""
-    return design_lqr(vehicle) if controller == "lqr" else design_pid(params)
+    """The controller's design for the vehicle, by its registry entry."""
+    return CONTROLLERS[controller].design(vehicle)
 
 
 def _new_loop(scenario: Scenario, controller: str, design, params, start, adr, dt) -> FlightLoop:
@@ -133,7 +131,7 @@ def _bind_mujoco(loop: FlightLoop, model, data, scene) -> bool:
 
 def _loop_step(loop: FlightLoop, *, score: bool, control: bool, measured: bool, check: bool):
     """One compiled step (see kernels.step): (failure code, agent)."""
-    return loop.step(score, control, measured, check)
+    return loop.step(score=score, control=control, measured=measured, check=check)
 
 
 def _loop_fly(loop: FlightLoop, first, steps, step0, record_every, *, touching, check, wind):
@@ -153,9 +151,7 @@ class _Flight:
 
         t_setup = time.perf_counter()
         if controller not in CONTROLLERS:
-            raise ScenarioError(
-                f"controller: {controller!r} is not one of {', '.join(CONTROLLERS)}"
-            )
+            raise ScenarioError(CONTROLLERS.unknown(controller))
         self.scenario, self.controller = scenario, controller
         self._build_scene(x0)
         self._build_loop()
@@ -464,39 +460,24 @@ class _Flight:
 
 
 def make_controller(name: str, model, n: int, dt: float):
-    """The named controller for N vehicles, designed on the single-vehicle `model`:
-    a callable (position, quat, rot, velocity, rate, rotor thrust, p_ref, v_ref,
-    a_ref) -> rotor thrust commands (N, 4), through the mixer (when rotors
-    saturate, thrust and roll/pitch come first). `.params` is the vehicle's."""
-    return _LQRControl(model, n, dt) if name == "lqr" else _PIDControl(model, n, dt)
+    """The named controller (a name in `controllers.CONTROLLERS`) for N
+    vehicles, designed on the single-vehicle `model`: a callable (position,
+    quat, rot, velocity, rate, rotor thrust, p_ref, v_ref, a_ref) -> rotor
+    thrust commands (N, 4), through the mixer (when rotors saturate, thrust and
+    roll/pitch come first); the same compiled law the physical loop runs.
+    `.params` is the vehicle's."""
+    return _Control(CONTROLLERS.lookup(name), model, n, dt)
 
 
-class _LQRControl:
-    def __init__(self, model, n: int, dt: float):
-        self.design = design_lqr(model)
-        self.params = self.design.params
-        self.integral = np.zeros((n, 3))
-        self.dt = dt
-
-    def __call__(self, position, quat, rot, velocity, rate, thrust, p_ref, v_ref, a_ref):
-        cmd = lqr_commands(
-            self.design, position, quat, velocity, rate, thrust, p_ref, v_ref, a_ref, self.integral
-        )
-        self.integral = integrate_position_error(
-            self.design, self.integral, position, velocity, p_ref, v_ref, self.dt
-        )
-        return _mix(self.params, cmd @ self.params.allocation.T)
-
-
-class _PIDControl:
-    def __init__(self, model, n: int, dt: float):
+class _Control:
+    def __init__(self, entry, model, n: int, dt: float):
+        self.design = entry.design(model)
         self.params = vehicle_params(model)
-        self.pid = PIDController(design_pid(self.params), n, dt)
+        self.law = entry.load().Law(self.design, n, dt)
 
     def __call__(self, position, quat, rot, velocity, rate, thrust, p_ref, v_ref, a_ref):
-        return _mix(
-            self.params, self.pid.update(position, rot, velocity, rate, p_ref, v_ref, a_ref)
-        )
+        wrench = self.law.wrench(position, quat, rot, velocity, rate, thrust, p_ref, v_ref, a_ref)
+        return _mix(self.params, wrench)
 
 
 def _mix(p, wrench: np.ndarray) -> np.ndarray:

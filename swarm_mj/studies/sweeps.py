@@ -364,7 +364,7 @@ class Sweep:
         except ScenarioError as exc:
             raise SweepError(str(exc)) from None
         if controller not in CONTROLLERS:
-            raise SweepError(f"controller: {controller!r} is not one of {', '.join(CONTROLLERS)}")
+            raise SweepError(CONTROLLERS.unknown(controller))
         raw, label = read_scenario(scenario)
         grid = parse_grid(grid)
         overrides = parse_overrides(overrides)
