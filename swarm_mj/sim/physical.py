@@ -4,8 +4,8 @@ Each planner iteration reads the measured positions from MuJoCo (closed loop),
 produces waypoints under the speed bound, and the controller tracks the
 reference between them for one planner period at the physics rate: the
 compiled step of `swarm_mj.sim.kernels` (reference, control law, mixer, rotor
-wrench and lag through `xfrc_applied`, scoring: the numpy modules
-transcribed, O(N)) and `mj_step`, a whole period in one compiled call
+wrench and lag through `xfrc_applied`, scoring: each law's one compiled
+definition, O(N)) and `mj_step`, a whole period in one compiled call
 (`kernels.fly`) unless the sensing is faulty. Collisions are
 counted from MuJoCo's contacts; a vehicle that flips or a state that diverges
 is reported in the metrics' `status`.
