@@ -23,8 +23,8 @@ the laws' own; the gains and limits one record of `CONSTANTS`, filled from
 the designs and the controller modules' limits when the run begins; the run's
 accumulators one record of `SCALARS`. Compiled once per machine and cached
 (numba's cache=True, with a stamp that covers the laws' files): the first run
-on a fresh install compiles for about 10 s, later processes load it in well
-under one.
+on a fresh install compiles for about a minute of CPU (63 s on a 2-core AMD
+EPYC, see docs/performance.md), later processes load it in well under one.
 """
 
 from __future__ import annotations
