@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_mj.common.errors import UserCodeError
 from swarm_mj.planning.planner import Planner
 from swarm_mj.scenario import Scenario
 from swarm_mj.sim.faults import Sensor
@@ -43,6 +44,8 @@ def run_ideal(scenario: Scenario, x0: np.ndarray, streams, bar):
             done = k + 1
     except KeyboardInterrupt:
         status = {"status": "interrupted", "iterations_completed": done}
+    except UserCodeError as exc:  # the user's planner raised: keep what it completed
+        status = exc.status(done)
     if bar is not None:
         bar.update(done)
     return record.as_dict(planner.slots, done), planner, status, None, {}

@@ -20,6 +20,7 @@ from controllers.estimator import ACCEL_NOISE, KalmanFilter
 from controllers.mixer import mix
 from controllers.reference import acceleration_limit
 from controllers.vehicle import VehicleError, vehicle_params
+from swarm_mj.common.errors import UserCodeError
 from swarm_mj.common.paths import vehicle_path
 from swarm_mj.planning.methods import method
 from swarm_mj.planning.planner import Planner, speed_bound
@@ -302,6 +303,8 @@ class _Flight:
                 )
         except KeyboardInterrupt:
             self._interrupted()
+        except UserCodeError as exc:  # a user's planner or controller raised
+            self._interrupted(exc)
         if progress is not None:
             progress.update(self.done)
 
@@ -407,13 +410,16 @@ class _Flight:
         self.done = self.scenario.iterations
         return True
 
-    def _interrupted(self) -> None:
-        """Ctrl-C: back to the last completed iteration's checkpoint."""
+    def _interrupted(self, error: UserCodeError | None = None) -> None:
+        """Ctrl-C, or a user's code that raised (`error`): back to the last
+        completed iteration's checkpoint."""
         done, accumulators, checkpoint, failure = self.saved
         self.done = done
         self.loop.restore_accumulators(accumulators)
         self.contacts.restore(checkpoint)
         self.status = {"status": "interrupted", "iterations_completed": done}
+        if error is not None:
+            self.status = error.status(done)
         if failure["status"] != "ok":
             self.status["first_failure"] = failure
         end = done * self.scenario.planner.dt + 1e-9

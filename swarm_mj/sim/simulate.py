@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_mj.common.errors import UserClassError
 from swarm_mj.common.files import staged_folder
 from swarm_mj.common.paths import vehicle_path
 from swarm_mj.common.progress import Progress
@@ -175,6 +176,9 @@ def simulate(
     wall_s -= scene_s
     if status["status"] == "interrupted" and status["iterations_completed"] == 0:
         raise Interrupted(None)
+    if status["status"] == "error" and status["iterations_completed"] == 0:
+        # Nothing completed to keep: the user's class cannot fly this scenario.
+        raise UserClassError(f"{scenario.source}: {status['error']} (at iteration 0)")
     metrics = score(scenario, model, planner, trajectory, radius, contacts, status)
     metrics.update(extra)
     metrics["warnings"] = run_warnings(scenario, model, metrics)
@@ -293,7 +297,7 @@ def score(
 
 # What ends a run, or a vehicle's part in it, most severe first: a run that
 # stopped says why; otherwise the first thing that went wrong, in time.
-_STOPPED = ("interrupted", "diverged")
+_STOPPED = ("interrupted", "diverged", "error")
 _CONTACT_STATUS = {"agent_agent": "collision", "agent_obstacle": "collision", "ground": "ground"}
 
 
@@ -301,13 +305,11 @@ def run_status(status: dict, contacts: dict) -> dict[str, Any]:
     """The metrics' status keys: `status`, and for a failure the `iteration`,
     `agent`, `time_s` and, where known, the `position`, and for a contact its
     `kind` and the agents `involved`. A run that stopped (interrupted,
-    diverged) keeps what had gone wrong before as `first_failure`."""
+    diverged, a user's code raised: error) keeps what had gone wrong before as `first_failure`."""
     if status["status"] in _STOPPED:
         out = {k: v for k, v in status.items() if k != "first_failure"}
         earlier = _first_failure(status.get("first_failure") or {"status": "ok"}, contacts)
-        if earlier["status"] != "ok" and (
-            out["status"] == "interrupted" or earlier["time_s"] < out["time_s"]
-        ):
+        if earlier["status"] != "ok" and ("time_s" not in out or earlier["time_s"] < out["time_s"]):
             out["first_failure"] = earlier
         return out
     return _first_failure(status, contacts)
@@ -344,7 +346,9 @@ def status_detail(m: dict) -> str:
         parts.append(f"agent {m['agent']}")
     if "iteration" in m:
         parts.append(f"iteration {m['iteration']}")
-    if "iterations_completed" in m and m["status"] == "interrupted":
+    if "error" in m:
+        parts.append(m["error"])
+    if "iterations_completed" in m and m["status"] in ("interrupted", "error"):
         parts.append(f"after {m['iterations_completed']} of {m['iterations']} iterations")
     if "time_s" in m:
         parts.append(f"t = {m['time_s']:g} s")
