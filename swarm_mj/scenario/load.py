@@ -11,6 +11,7 @@ and what is wrong.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -29,6 +30,7 @@ from swarm_mj.scenario.schema import (
     specs,
     used,
 )
+from swarm_mj.scenario.vehicle_size import default_safety_distance, vehicle_radius
 
 # --------------------------------------------------------------------------- files
 
@@ -280,5 +282,11 @@ def from_dict(raw: Mapping[str, Any], *, source: str = "<dict>") -> Scenario:
     """Validate a raw scenario table into a `Scenario`."""
     scenario = parse_table(Scenario, raw, source)
     scenario = scenario.replace(source=source)
+    swarm = raw.get("swarm") or {}
+    if swarm.get("safety_distance") is None:  # unset: scaled to the vehicle
+        radius = vehicle_radius(scenario.swarm.vehicle, source)
+        safety = default_safety_distance(radius)
+        swarm = dataclasses.replace(scenario.swarm, safety_distance=safety)
+        scenario = scenario.replace(swarm=swarm)
     check_scenario(scenario, source)
     return scenario

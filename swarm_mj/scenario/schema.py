@@ -186,7 +186,12 @@ class SwarmSpec:
         6.0, positive=True, hi=1e6, unit="m", doc="communication range of every link"
     )
     safety_distance: float = real(
-        0.5, positive=True, hi=1e4, unit="m", doc="minimum centre-to-centre distance kept"
+        0.5,
+        positive=True,
+        hi=1e4,
+        unit="m",
+        doc="minimum centre-to-centre distance kept (default: 0.5, or, for a vehicle wider "
+        "than 0.2 m, its diameter + 0.3: swarm_mj/scenario/vehicle_size.py)",
     )
     start: str | tuple[Vec3, ...] = start_positions(
         unit="m", doc="start positions, one per agent, or random within start_box"

@@ -12,11 +12,11 @@ import numpy as np
 
 from swarm_mj.common.errors import UserClassError
 from swarm_mj.common.files import staged_folder
-from swarm_mj.common.paths import vehicle_path
 from swarm_mj.common.progress import Progress
 from swarm_mj.planning.planner import Planner, obstacle_set
 from swarm_mj.planning.trajectories import duration
 from swarm_mj.scenario import Scenario, ScenarioError, load_scenario
+from swarm_mj.scenario.vehicle_size import vehicle_radius as read_vehicle_radius
 from swarm_mj.sim import metrics as m
 from swarm_mj.sim.models import MODELS  # noqa: F401  (re-exported: `choices=MODELS`)
 from swarm_mj.sim.models import model as get_model
@@ -102,18 +102,9 @@ class Result:
 
 
 def vehicle_radius(scenario: Scenario) -> float:
-    from swarm_mj.sim.collision import collision_radius
-
-    path = vehicle_path(scenario.swarm.vehicle)
-    if not path.is_file():
-        raise ScenarioError(
-            f"{scenario.source}: swarm.vehicle: no such vehicle or MJCF file: {path}"
-        )
-    try:
-        radius = collision_radius(str(path.resolve()))
-    except ValueError as exc:  # MuJoCo's compile errors span lines: keep one
-        reason = " ".join(str(exc).split())
-        raise ScenarioError(f"{scenario.source}: swarm.vehicle: {path}: {reason}") from None
+    """The collision radius (m) of the scenario's vehicle; refuses a safety
+    distance below the vehicle's diameter."""
+    radius = read_vehicle_radius(scenario.swarm.vehicle, scenario.source)
     if scenario.swarm.safety_distance < 2.0 * radius:
         raise ScenarioError(
             f"{scenario.source}: swarm.safety_distance: {scenario.swarm.safety_distance:g} m is "
