@@ -249,3 +249,21 @@ def test_physics_timestep_key():
     assert s.physics.timestep == 0.001
     with pytest.raises(ScenarioError, match="physics.timestep"):
         load_scenario("formation-square", {"physics.timestep": -1.0})
+
+
+def test_safety_distance_scales_to_the_vehicle_where_the_scenario_sets_none():
+    from swarm_mj.common.paths import vehicle_path
+    from swarm_mj.scenario.vehicle_size import SAFETY_MARGIN, collision_radius
+
+    small = load_scenario("formation-square")
+    assert small.swarm.safety_distance == 0.5  # the Crazyflie is 0.13 m across
+    wide = load_scenario("formation-square", {"swarm.vehicle": "research_quad"})
+    radius = collision_radius(str(vehicle_path("research_quad").resolve()))
+    assert radius > 0.1  # wider than the 0.5 m default leaves room for
+    expected = 2 * radius + SAFETY_MARGIN
+    assert expected <= wide.swarm.safety_distance < expected + 1e-3  # rounded up to the mm
+    # A value the scenario sets is kept, and the resolved scenario repeats the derived one.
+    kept = {"swarm.vehicle": "research_quad", "swarm.safety_distance": 0.6}
+    assert load_scenario("formation-square", kept).swarm.safety_distance == 0.6
+    resolved = {k: v for k, v in wide.to_dict().items() if k != "source"}
+    assert from_dict(resolved).swarm.safety_distance == wide.swarm.safety_distance
