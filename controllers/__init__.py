@@ -77,4 +77,5 @@ class Registry(Mapping[str, Controller]):
 CONTROLLERS = Registry(
     Controller("lqr", 0, "controllers.lqr", "LQR on MuJoCo's hover linearisation, with PI"),
     Controller("pid", 1, "controllers.pid", "cascaded PID, poles placed on the model"),
+    Controller("se3", 2, "controllers.se3", "geometric tracking on SE(3) (Lee 2010), poles placed"),
 )

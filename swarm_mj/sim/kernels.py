@@ -6,7 +6,7 @@ step is 10 us at N = 4: see docs/performance.md). So one compiled call per
 physics step does all of it for the whole swarm, composing the laws where
 they are defined (each once, compiled: controllers/compiled.py): the
 reference generator's step (controllers/reference.py), the scoring of the
-step just taken, the control law (controllers/lqr.py or controllers/pid.py,
+step just taken, the control law (controllers/lqr.py, pid.py or se3.py,
 by its registry code: controllers/__init__.py), the mixer
 (controllers/mixer.py) and the rotors' wrench and lag (swarm_mj/sim/rotors.py).
 The numpy API of those modules runs the same functions.
@@ -40,7 +40,7 @@ from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 
-from controllers import CONTROLLERS, lqr, mixer, pid, reference
+from controllers import CONTROLLERS, lqr, mixer, pid, reference, se3
 from controllers.compiled import WORK_COLUMNS, WORK_ROWS, decorators, fields
 from controllers.reference import ReferenceGains
 from controllers.rows import z_up
@@ -50,7 +50,9 @@ from swarm_mj.sim import rotors
 _compiled, _inlined = decorators(__file__, depends=(rotors.__file__,))
 
 # Per vehicle: every law's state, and the position error after the last step.
-STATE = np.dtype(fields(reference.STATE, lqr.STATE, pid.STATE, rotors.STATE, [("error", "f8", 3)]))
+STATE = np.dtype(
+    fields(reference.STATE, lqr.STATE, pid.STATE, se3.STATE, rotors.STATE, [("error", "f8", 3)])
+)
 # The loop's own constants: the physics step and the failure and scoring bounds.
 LOOP_CONSTANTS = [
     ("dt", "f8"),
@@ -63,6 +65,7 @@ CONSTANTS = np.dtype(
         reference.CONSTANTS,
         lqr.CONSTANTS,
         pid.CONSTANTS,
+        se3.CONSTANTS,
         mixer.CONSTANTS,
         rotors.CONSTANTS,
         LOOP_CONSTANTS,
@@ -84,6 +87,7 @@ SCALARS = np.dtype(
 OK, UNSTABLE, FLIPPED, RUNAWAY = 0, 1, 2, 3
 # The control laws' branches (their registry codes).
 LQR, PID = CONTROLLERS["lqr"].code, CONTROLLERS["pid"].code
+SE3 = CONTROLLERS["se3"].code
 # MuJoCo's warnings of a state gone bad (it resets the state when it sees one).
 _BAD_QACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 _BAD_QVEL = int(mujoco.mjtWarning.mjWARN_BADQVEL)
@@ -184,6 +188,8 @@ def _step(b, score, control, use_measured, check, controller, work, rot):
         rotors.rotation(q, rot)
         if controller == LQR:
             lqr.lqr_law(s, c, pos, q, vel, rate, c.dt, cmd, work)
+        elif controller == SE3:
+            se3.se3_law(s, c, pos, rot, vel, rate, cmd, work)
         else:
             pid.pid_update(s, c, pos, rot, vel, rate, run_position, first, cmd, work)
         mixer.mix_one(cmd, c, c.rotor_lo, c.rotor_hi, cmd, work)
