@@ -11,14 +11,22 @@ terms):
     e_R   = 1/2 vee(R_d^T R - R^T R_d),  e_W = W - R^T R_d W_d
     M     = J (-kr e_R - kw e_W) + W x J W
 
-b1c = (1, 0, 0): the references carry no yaw (heading zero). W_d = 0 and
-its derivative 0, so the paper's feedforward -J (W^ R^T R_d W_d - R^T R_d
-W_d') vanishes: the reference (controllers/reference.py) gives position,
-velocity and acceleration but not its jerk, and W_d would need the
-derivative of F_des, feedback terms included (the measured acceleration).
-The gains below are placed for exactly this law (the damping acts on the
-measured rate), so the poles are where they were placed; a W_d feedforward
-would add zeros to the closed loop that the placement does not account for.
+b1c = (1, 0, 0): the references carry no yaw (heading zero). W_d is the turn
+of b3d the reference's jerk asks for (Mellinger and Kumar's h_omega; the jerk
+is the change of the reference's acceleration over a step, clipped to
+JERK_LIMIT), with the paper's term -J (W x R^T R_d W_d); the derivative of
+F_des's feedback terms (it needs the measured acceleration) is left out, so
+W_d is pure feedforward and leaves the placed poles where they are. W_d' is
+taken as 0 (it would need the reference's snap), and its term with it.
+
+The paper's model applies the wrench at once; here the rotors lag (tau). A
+proportional loop on the rotors' present thrusts (the state the LQR also
+feeds back) asks for the wrench plus kappa times what the rotors still lack
+of it, which speeds their lag up to tau / (1 + kappa): kappa is the PID's
+kdd (controllers/pid.py, `_attitude_pole_sum`: 1 for the Crazyflie, 0.33 for
+the 1 kg vehicle, capped by its angular authority). Without it the poles'
+sum stayed at 1 / tau and 21% of samples were beyond 0.15 m in
+formation-square. Rotors without lag have no thrust state: kappa = 0.
 
 Gains: no number is typed in. Linearised about hover with the rotors' thrust
 lag tau (first order, on every rotor), per unit mass and inertia:
@@ -27,13 +35,12 @@ lag tau (first order, on every rotor), per unit mass and inertia:
     vertical:                tau s^3 + s^2 + kd_z s + kp_z
     yaw:                     tau s^3 + s^2 + kw_z s + kr_z
 
-The s^4 (s^2) coefficient is fixed by the plant: whatever the gains, the
-poles' real parts sum to -1 / tau. So the gains follow from a pole pattern
-scaled to that sum (the cascaded PID's patterns, controllers/pid.py, whose
-lateral chain has the same form; the PID moves the sum to 2 / tau with its
-angular-acceleration feedback, which this law does not have): kw = tau c2,
+with tau the sped-up lag (below). The s^4 (s^2) coefficient is fixed by the
+plant: whatever the gains, the poles' real parts sum to -1 / tau. So the gains
+follow from a pole pattern scaled to that sum (the cascaded PID's patterns,
+controllers/pid.py, whose lateral chain has the same form): kw = tau c2,
 kr = tau c3, kd = c4 / c3, kp = c5 / c3 of the monic polynomial. A vehicle
-whose rotors have no lag gets the design lag of MIN_LAG physics steps.
+whose rotors have no lag is designed for a lag of MIN_LAG physics steps.
 
 The paper's law has no saturations; as in the other laws, the position error,
 velocity error, fed-forward acceleration and tilt are bounded before it
@@ -51,7 +58,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.compiled import WORK_COLUMNS, WORK_ROWS, decorators
-from controllers.pid import LATERAL_POLES, MIN_LAG, VERTICAL_POLES, YAW_POLES
+from controllers import mixer
+from controllers.mixer import to_wrench
+from controllers.pid import (
+    LATERAL_POLES,
+    MIN_LAG,
+    TORQUE_SHARE,
+    VERTICAL_POLES,
+    YAW_POLES,
+    _attitude_pole_sum,
+    angular_acceleration_authority,
+)
 from controllers.reference import STATE as REFERENCE_STATE
 from controllers.rows import row_scale
 from controllers.vehicle import VehicleParams, vehicle_params
@@ -69,6 +86,12 @@ ERROR_LIMITS = {
     "tilt_acceleration": 0.8,
 }
 FALL_LIMIT = 0.9  # g: never ask to fall faster than this (b3d stays up)
+# The reference's jerk fed forward as W_d is clipped to this (g/s; W_d is then
+# at most about 1 rad/s): it passes the smooth paths (the sinusoid's is 0.2
+# g/s) and cuts the spikes of a hand-over, which the feedback handles. Unclipped,
+# those put every vehicle on the ground; 0 (W_d = 0) left 3.2% of samples
+# beyond 0.15 m in formation-square against 1.4%, 0.5 and 2 gave 2.6% and 1.0%.
+JERK_LIMIT = 1.0
 
 
 @dataclass(frozen=True)
@@ -78,7 +101,8 @@ class SE3Gains:
     kr: np.ndarray  # (3,) 1/s^2, attitude error, per unit inertia, body [x, y, z]
     kw: np.ndarray  # (3,) 1/s, body rate
     poles: dict[str, np.ndarray]  # the placed closed-loop poles of each channel
-    design_lag: float  # s, the tau the gains were placed for
+    design_lag: float  # s, the rotors' lag the gains were placed for (sped up)
+    thrust_loop: float  # kappa: wrench fed back per newton the rotors lag behind
     params: VehicleParams
 
     def position_limit(self) -> tuple[float, float]:
@@ -95,7 +119,10 @@ def _place(pattern: np.ndarray, pole_sum: float) -> tuple[np.ndarray, np.ndarray
 
 def design_se3(params: VehicleParams) -> SE3Gains:
     """Place the poles of the linearised law for the vehicle `params` (from its MJCF)."""
-    tau = max(float(np.max(params.motor_tau)), MIN_LAG * params.timestep)
+    lag = float(np.max(params.motor_tau))
+    alpha_limit = TORQUE_SHARE * angular_acceleration_authority(params)
+    pole_sum = _attitude_pole_sum(max(lag, MIN_LAG * params.timestep), alpha_limit[:2].min())
+    tau = 1.0 / pole_sum
     c, lateral = _place(LATERAL_POLES, 1.0 / tau)
     kw_rp, kr_rp, kd_xy, kp_xy = tau * c[2], tau * c[3], c[4] / c[3], c[5] / c[3]
     c, vertical = _place(VERTICAL_POLES, 1.0 / tau)
@@ -109,6 +136,7 @@ def design_se3(params: VehicleParams) -> SE3Gains:
         kw=np.array([kw_rp, kw_rp, kw_yaw]),
         poles={"lateral": lateral, "vertical": vertical, "yaw": yaw},
         design_lag=tau,
+        thrust_loop=lag * pole_sum - 1.0 if lag > 0.0 else 0.0,
         params=params,
     )
 
@@ -118,8 +146,9 @@ def design(model) -> SE3Gains:
     return design_se3(vehicle_params(model))
 
 
-# Per vehicle: the reference only (the law keeps no state of its own).
-STATE = [*REFERENCE_STATE[:3]]
+# Per vehicle: the reference, and its acceleration at the last step (for the
+# reference's jerk).
+STATE = [*REFERENCE_STATE[:3], ("last_ref_a", "f8", 3), ("thrust", "f8", 4)]
 # The law's constants (one record): the gains, the vehicle's mass and
 # inertia, and this module's limits as they are when the record is filled.
 CONSTANTS = [
@@ -136,12 +165,15 @@ CONSTANTS = [
     ("se3_feedforward_limit", "f8"),  # g
     ("se3_tilt_limit", "f8"),  # g
     ("se3_fall_limit", "f8"),  # g
+    ("se3_jerk_limit", "f8"),  # g/s
+    ("se3_dt", "f8"),  # s
+    ("se3_thrust_loop", "f8"),
 ]
 
 
-def fill_constants(record, gains: SE3Gains, dt: float | None = None) -> None:
-    """Write the law's `CONSTANTS` into `record` (any record that has them).
-    (`dt`: the step, as the other laws take it; this law has no memory.)"""
+def fill_constants(record, gains: SE3Gains, dt: float) -> None:
+    """Write the law's `CONSTANTS` into `record` (any record that has them):
+    the gains', the step `dt`, and this module's limits as they are now."""
     p = gains.params
     record["se3_kp"], record["se3_kd"] = gains.kp, gains.kd
     record["se3_kr"], record["se3_kw"] = gains.kr, gains.kw
@@ -151,12 +183,16 @@ def fill_constants(record, gains: SE3Gains, dt: float | None = None) -> None:
     record["se3_feedforward_limit"] = ERROR_LIMITS["feedforward"]
     record["se3_tilt_limit"] = ERROR_LIMITS["tilt_acceleration"]
     record["se3_fall_limit"] = FALL_LIMIT
+    record["se3_jerk_limit"] = JERK_LIMIT
+    record["se3_dt"] = dt
+    record["se3_thrust_loop"] = gains.thrust_loop
 
 
-def constants(gains: SE3Gains) -> np.ndarray:
-    """A record (1,) of `CONSTANTS` for `gains`."""
-    out = np.zeros(1, np.dtype(CONSTANTS))
-    fill_constants(out[0], gains)
+def constants(gains: SE3Gains, dt: float) -> np.ndarray:
+    """A record (1,) of `CONSTANTS` and the mixer's for `gains` stepped every `dt`."""
+    out = np.zeros(1, np.dtype(CONSTANTS + mixer.CONSTANTS))
+    fill_constants(out[0], gains, dt)
+    mixer.fill_constants(out[0], gains.params.allocation)
     return out
 
 
@@ -200,10 +236,11 @@ def attitude_error(rot, rd, err):
 
 
 @inlined
-def se3_law(s, c, pos, rot, vel, rate, out, work):
+def se3_law(s, c, pos, rot, vel, rate, first, out, work):
     """The wrench (f, Mx, My, Mz) into `out` (4,) for vehicle `s` (its
-    reference) at position, orientation (3, 3) body-to-world, velocity and
-    body rate; scratch rows 7-14 of `work` (R_d in rows 11-13)."""
+    reference and last reference acceleration) at position, orientation (3, 3)
+    body-to-world, velocity and body rate; `first`: no last reference
+    acceleration yet. Scratch rows 7-14 of `work` (R_d in rows 11-13)."""
     g = c.se3_gravity
     lat, vert = c.se3_lateral_limit, c.se3_vertical_limit
     ep, ev, acc = work[7], work[8], work[9]
@@ -227,33 +264,65 @@ def se3_law(s, c, pos, rot, vel, rate, out, work):
     for a in range(3):
         f[a] = m * acc[a]
     f[2] += m * g
+    thrust = max(f[0] * rot[0, 2] + f[1] * rot[1, 2] + f[2] * rot[2, 2], 0.0)
     rd = work[11:14, :3]
     desired_rotation(f, rd)
     err = work[14]
     attitude_error(rot, rd, err)
-    # M = J (-kr e_R - kw W) + W x J W  (W_d = 0, see the module's docstring)
-    alpha = work[7]  # e_p is no longer needed
+    # W_d from the reference's jerk (Mellinger and Kumar 2011): the turn of
+    # b3d that the fed-forward acceleration asks for, h = (j - (b3d . j) b3d)
+    # / |F_des / m|; W_d = (-h . b2d, h . b1d, 0) in R_d's frame. Pure
+    # feedforward: the feedback terms' derivative is left out, so the placed
+    # poles stay where they are.
+    h = work[7]
     for a in range(3):
-        alpha[a] = -c.se3_kr[a] * err[a] - c.se3_kw[a] * rate[a]
-    jw, ja = work[8], work[9]
+        h[a] = 0.0 if first else kf * (s.ref_a[a] - s.last_ref_a[a]) / c.se3_dt
+        s.last_ref_a[a] = s.ref_a[a]
+    k = row_scale(h[0], h[1], h[2], c.se3_jerk_limit * g)
+    along = (h[0] * rd[0, 2] + h[1] * rd[1, 2] + h[2] * rd[2, 2]) * k
+    fn = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) / m
+    for a in range(3):
+        h[a] = (h[a] * k - along * rd[a, 2]) / fn
+    wx = -(h[0] * rd[0, 1] + h[1] * rd[1, 1] + h[2] * rd[2, 1])
+    wy = h[0] * rd[0, 0] + h[1] * rd[1, 0] + h[2] * rd[2, 0]
+    # R^T R_d W_d: W_d into the present body frame.
+    wd = work[9]
+    for a in range(3):
+        wd[a] = 0.0
+        for b in range(3):
+            wd[a] += rot[b, a] * (wx * rd[b, 0] + wy * rd[b, 1])
+    # M = J (-kr e_R - kw e_W) + W x J W - J (W x R^T R_d W_d)   (W_d' = 0)
+    alpha = work[7]
+    for a in range(3):
+        alpha[a] = -c.se3_kr[a] * err[a] - c.se3_kw[a] * (rate[a] - wd[a])
+    alpha[0] -= rate[1] * wd[2] - rate[2] * wd[1]
+    alpha[1] -= rate[2] * wd[0] - rate[0] * wd[2]
+    alpha[2] -= rate[0] * wd[1] - rate[1] * wd[0]
+    jw, ja = work[8], work[10]
     for a in range(3):
         jw[a] = 0.0
         ja[a] = 0.0
         for b in range(3):
             jw[a] += c.se3_inertia[a, b] * rate[b]
             ja[a] += c.se3_inertia[a, b] * alpha[b]
-    out[0] = max(f[0] * rot[0, 2] + f[1] * rot[1, 2] + f[2] * rot[2, 2], 0.0)
+    out[0] = thrust
     out[1] = ja[0] + (rate[1] * jw[2] - rate[2] * jw[1])
     out[2] = ja[1] + (rate[2] * jw[0] - rate[0] * jw[2])
     out[3] = ja[2] + (rate[0] * jw[1] - rate[1] * jw[0])
+    # The rotors' thrust loop: the wrench asked for, plus kappa times what the
+    # lagged rotors still lack of it (their present thrusts' wrench).
+    now = work[8]
+    to_wrench(c, s.thrust, now)
+    for r in range(4):
+        out[r] += c.se3_thrust_loop * (out[r] - now[r])
 
 
 @compiled
-def _laws(st, constants, position, rot, velocity, rate, out):
+def _laws(st, constants, position, rot, velocity, rate, first, out):
     c = constants[0]
     work = np.empty((WORK_ROWS, WORK_COLUMNS))
     for i in range(st.shape[0]):
-        se3_law(st[i], c, position[i], rot[i], velocity[i], rate[i], out[i], work)
+        se3_law(st[i], c, position[i], rot[i], velocity[i], rate[i], first, out[i], work)
 
 
 @compiled
@@ -289,30 +358,39 @@ def attitude_errors(rot: np.ndarray, rot_des: np.ndarray) -> np.ndarray:
 
 
 class SE3Controller:
-    """The law for N vehicles (`se3_law` over them); it keeps no state but the
-    reference, so it may be called at any rate."""
+    """The law for N vehicles (`se3_law` over them); call `update` once per
+    physics step of `dt` (the reference's jerk is its acceleration's change
+    over one call)."""
 
     def __init__(self, gains: SE3Gains, n: int, dt: float):
         self.gains, self.dt = gains, dt
         self.state = np.zeros(n, np.dtype(STATE))
-        self.constants = constants(gains)
+        self.constants = constants(gains, dt)
+        self.state["thrust"] = gains.params.hover_rotor_thrusts
+        self._steps = 0
 
-    def update(self, position, rot, velocity, body_rate, p_ref, v_ref, a_ref) -> np.ndarray:
+    def update(
+        self, position, rot, velocity, body_rate, p_ref, v_ref, a_ref, thrust=None
+    ) -> np.ndarray:
         """Wrench (N, 4): collective thrust (N) and body torques (N m), for the mixer.
 
         position, velocity (N, 3) world; rot (N, 3, 3) body-to-world; body_rate
-        (N, 3) body frame; references (N, 3).
+        (N, 3) body frame; references (N, 3); thrust (N, 4) the rotors' present
+        thrusts (None or (N, 0): rotors without lag, whose thrust loop is off).
         """
         st = self.state
+        if thrust is not None and np.shape(thrust)[-1]:
+            st["thrust"] = thrust
         st["ref_p"], st["ref_v"], st["ref_a"] = p_ref, v_ref, a_ref
         out = np.empty((len(st), 4))
         _laws(st, self.constants, _rows(position), _rows(rot), _rows(velocity),
-              _rows(body_rate), out)  # fmt: skip
+              _rows(body_rate), self._steps == 0, out)  # fmt: skip
+        self._steps += 1
         return out
 
     def wrench(self, position, quat, rot, velocity, body_rate, thrust, p_ref, v_ref, a_ref):
         """`update`, with the arguments every registered law's numpy form takes."""
-        return self.update(position, rot, velocity, body_rate, p_ref, v_ref, a_ref)
+        return self.update(position, rot, velocity, body_rate, p_ref, v_ref, a_ref, thrust)
 
 
 Law = SE3Controller  # the registry's numpy form of the law (controllers/__init__.py)

@@ -189,7 +189,7 @@ def _step(b, score, control, use_measured, check, controller, work, rot):
         if controller == LQR:
             lqr.lqr_law(s, c, pos, q, vel, rate, c.dt, cmd, work)
         elif controller == SE3:
-            se3.se3_law(s, c, pos, rot, vel, rate, cmd, work)
+            se3.se3_law(s, c, pos, rot, vel, rate, first, cmd, work)
         else:
             pid.pid_update(s, c, pos, rot, vel, rate, run_position, first, cmd, work)
         mixer.mix_one(cmd, c, c.rotor_lo, c.rotor_hi, cmd, work)
