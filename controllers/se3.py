@@ -57,8 +57,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.compiled import WORK_COLUMNS, WORK_ROWS, decorators
 from controllers import mixer
+from controllers.compiled import WORK_COLUMNS, WORK_ROWS, decorators
 from controllers.mixer import to_wrench
 from controllers.pid import (
     LATERAL_POLES,
