@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from cli_helper import cli as _cli
 
+from controllers import CONTROLLERS
 from swarm_mj.studies.compare import deviation, report_markdown
 
 
@@ -30,7 +31,7 @@ def _check_against_runs(tmp_path, scenario, iterations, controllers):
     data = json.loads((out / "comparison.json").read_text())
     report = (out / "report.md").read_text()
     labels = ["ideal"] + [
-        f"physical-{c}" for c in (["lqr", "pid"] if controllers == "both" else [controllers])
+        f"physical-{c}" for c in (list(CONTROLLERS) if controllers == "both" else [controllers])
     ]
     assert list(data["runs"]) == labels
     for name in ("report.md", "trajectories.png", "deviation.png"):

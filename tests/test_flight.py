@@ -1,4 +1,4 @@
-"""Both controllers fly both built-in vehicles with the same code and no
+"""Every registered controller flies both built-in vehicles with the same code and no
 vehicle-specific gains: hover, 1 m steps, and the same path at 1 kHz as at 500 Hz."""
 
 import re
@@ -7,12 +7,12 @@ import mujoco
 import numpy as np
 import pytest
 
+from controllers import CONTROLLERS
 from swarm_mj.common.paths import vehicle_path
 from swarm_mj.planning.trajectories import trajectory_point
 from swarm_mj.studies.flightcheck import fly, load, step_response
 
 VEHICLES = ("crazyflie", "research_quad")
-CONTROLLERS = ("lqr", "pid")
 HOVER = np.array([0.0, 0.0, 1.0])  # the hover keyframe's position
 
 

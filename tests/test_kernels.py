@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import swarm_mj
-from controllers import CONTROLLERS, UnknownController, compiled, lqr, pid
+from controllers import CONTROLLERS, UnknownController, compiled, lqr, pid, se3
 from controllers.lqr import design_lqr, integrate_position_error
 from controllers.reference import ReferenceGenerator, acceleration_limit
 from controllers.rows import clip_rows
@@ -197,6 +197,8 @@ FLY_CASES = [
     ("tracking-sinusoidal", "pid"),
     ("formation-square", "lqr"),
     ("corridor", "pid"),
+    ("formation-square", "se3"),
+    ("corridor", "se3"),
 ]
 
 
@@ -230,14 +232,15 @@ def test_fly_equals_the_per_step_path(monkeypatch, scenario, controller):
         (lqr, "INTEGRAL_LIMIT", 0.0),  # no integral action
         (pid, "INTEGRAL_LIMIT", 0.0),
         (lqr, "ERROR_LIMITS", {**lqr.ERROR_LIMITS, "position": 0.02}),
+        (se3, "JERK_LIMIT", 0.0),  # no W_d feedforward
     ],
-    ids=["lqr-integral", "pid-integral", "lqr-position"],
+    ids=["lqr-integral", "pid-integral", "lqr-position", "se3-jerk"],
 )
 def test_a_limit_changed_at_run_time_changes_the_flight(monkeypatch, module, name, value):
     """Limits reach the compiled loop as fields of its constants, filled when a
     run begins: a change to the controller module's limit changes the physical
     flight (cached compiled code notwithstanding), and undoing it restores it."""
-    controller = "lqr" if module is lqr else "pid"
+    controller = {lqr: "lqr", pid: "pid", se3: "se3"}[module]
 
     def rmse():
         m = swarm_mj.simulate(
@@ -270,10 +273,11 @@ def test_the_cache_stamp_covers_the_files_a_law_calls_into(tmp_path):
 
 
 def test_the_registry_names_the_controllers_and_refuses_others():
-    assert list(CONTROLLERS) == ["lqr", "pid"] and "pid" in CONTROLLERS
-    assert {CONTROLLERS[c].code for c in CONTROLLERS} == {kernels.LQR, kernels.PID}
-    with pytest.raises(UnknownController, match=r"^controller: 'mpc' is not one of lqr, pid$"):
+    assert list(CONTROLLERS) == ["lqr", "pid", "se3"] and "pid" in CONTROLLERS
+    assert {CONTROLLERS[c].code for c in CONTROLLERS} == {kernels.LQR, kernels.PID, kernels.SE3}
+    with pytest.raises(UnknownController, match=r"^controller: 'mpc' is not one of lqr, pid, se3$"):
         CONTROLLERS.lookup("mpc")
     model = mujoco.MjModel.from_xml_path(str(vehicle_path("crazyflie")))
     assert isinstance(CONTROLLERS["pid"].design(model), pid.PIDGains)
     assert math.isfinite(CONTROLLERS["lqr"].design(model).integral_time)
+    assert isinstance(CONTROLLERS["se3"].design(model), se3.SE3Gains)
