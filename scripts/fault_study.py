@@ -1,6 +1,6 @@
 """The swarm under injected faults, against the same scenario without them.
 
-    python scripts/fault_study.py [--controller lqr|pid|both] [--workers N] [--out FILE.md]
+    python scripts/fault_study.py [--controller lqr|pid|se3|both] [--workers N] [--out FILE.md]
 
 Flies each case of CASES in the physical model (scenario seeds) and prints one
 markdown table: status, formation error over the last quarter of the run,

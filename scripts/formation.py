@@ -5,7 +5,7 @@ model and the physical model (LQR and PID) on the same seed, and writes under
 --out (default results/formation) a report, figures,
 metrics, trajectories and videos per scenario, and an index (README.md):
 
-    python scripts/formation.py [--out DIR] [--controller lqr|pid|both] [--seed N]
+    python scripts/formation.py [--out DIR] [--controller lqr|pid|se3|both] [--seed N]
         [--no-video] [--size 1280x720] [--fps 30] [--speed X] [--help]
 
 See swarm_mj/studies/experiments.py for the layout of the output.

@@ -2,14 +2,14 @@
 
     swarm-mj list
     swarm-mj show SCENARIO [--set KEY=VALUE ...] [--annotated]
-    swarm-mj run SCENARIO [--model ideal|physical] [--controller lqr|pid] [--seed N]
+    swarm-mj run SCENARIO [--model ideal|physical] [--controller lqr|pid|se3] [--seed N]
                  [--set KEY=VALUE ...] [--out DIR [--video]] [--json]
-    swarm-mj compare SCENARIO [--controller lqr|pid|both] [--seed N]
+    swarm-mj compare SCENARIO [--controller lqr|pid|se3|both] [--seed N]
                  [--set KEY=VALUE ...] [--out DIR] [--video]
     swarm-mj render RUN_DIR [--out FILE.mp4] [video options]
     swarm-mj bench [--agents 4,16,64,256] [--seconds S] [--repeats R] [--json]
     swarm-mj sweep SCENARIO --seeds 0:100 [--grid KEY=V1,V2,... ...] [--set KEY=VALUE ...]
-                 [--model ideal|physical] [--controller lqr|pid] [--out DIR]
+                 [--model ideal|physical] [--controller lqr|pid|se3] [--out DIR]
                  [--address auto|HOST:PORT] [--workers N] [--force]
 
 Video options (run, compare, render): --camera chase|overview|both, --size WxH,

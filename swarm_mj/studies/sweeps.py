@@ -1,7 +1,7 @@
 """Parameter sweeps and Monte Carlo studies on Ray: one task per run.
 
     swarm-mj sweep SCENARIO --seeds 0:100 [--grid KEY=V1,V2,... ...] [--set KEY=VALUE ...]
-                   [--model ideal|physical] [--controller lqr|pid] [--out DIR]
+                   [--model ideal|physical] [--controller lqr|pid|se3] [--out DIR]
                    [--address auto|HOST:PORT] [--workers N] [--force]
 
     from swarm_mj import sweep
