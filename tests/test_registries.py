@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import swarm_mj
+from swarm_mj.planning.interface import SwarmPlanner
 from swarm_mj.planning.methods import METHODS, Method, method
 from swarm_mj.planning.planner import speed_bound
 from swarm_mj.scenario import ScenarioError, load_scenario
@@ -66,15 +67,17 @@ def test_each_model_prepares_the_scenario_it_flies():
 def test_methods_are_the_schemas_choices():
     assert list(METHODS) == list(SCHEMA_METHODS) == ["consensus", "paper"]
     for name, entry in METHODS.items():
-        assert issubclass(entry, Method) and entry.name == name
-        assert entry.wanted is not Method.wanted and entry.default_step > 0
+        assert issubclass(entry, Method) and issubclass(entry, SwarmPlanner)
+        assert entry.name == name and entry.wanted is not Method.wanted and entry.default_step > 0
 
 
-@pytest.mark.parametrize("bad", ["newton", "", None])
+@pytest.mark.parametrize("bad", ["newton", "", None, "a:b:c"])
 def test_a_bad_method_is_one_line(bad):
     with pytest.raises(ValueError) as info:
         method(bad)
-    assert str(info.value) == f"planner.method: {bad!r} is not one of consensus, paper"
+    assert str(info.value) == (
+        f"planner.method: {bad!r} is not one of consensus, paper, nor a package.module:ClassName"
+    )
     if isinstance(bad, str):
         with pytest.raises(ScenarioError, match="planner.method.*not one of consensus, paper"):
             load_scenario("formation-square", {"planner.method": bad})
@@ -91,5 +94,5 @@ def test_every_method_runs(name, scenario):
     from swarm_mj.planning.planner import Planner
 
     planner = Planner(r.scenario, r.trajectory["positions"][0], np.random.default_rng(0))
-    assert planner.step_size == METHODS[name].default_step
-    assert isinstance(planner.law, METHODS[name])
+    assert planner.method.step_size == METHODS[name].default_step
+    assert type(planner.method) is METHODS[name] and planner.method_name == name

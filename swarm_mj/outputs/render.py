@@ -46,9 +46,9 @@ import numpy as np
 
 from swarm_mj.common.paths import vehicle_path
 from swarm_mj.planning.formations import desired_distances
-from swarm_mj.planning.methods import method
 from swarm_mj.planning.topology import adjacency
 from swarm_mj.scenario import Scenario, ScenarioError
+from swarm_mj.scenario.planners import method_attribute
 
 CAMERAS = ("chase", "overview")
 # Shadow map (texels a side): 2048 costs a CPU renderer tens of ms less per
@@ -300,7 +300,7 @@ def _plan(scenario: Scenario, trajectory: dict, options: VideoOptions, label: st
         shape_edges=_shape_edges(slots, scenario.swarm.spacing, scenario.swarm.formation),
         # Consensus holds the slots' orientation; the paper's Newton method only
         # the distances, so its shape is drawn where it best fits the swarm.
-        fixed=method(scenario.planner.method).holds_orientation,
+        fixed=method_attribute(scenario.planner.method, "holds_orientation", False),
         azimuth=float(camera.cam.azimuth),
         elevation=float(camera.cam.elevation),
         lookat=lookat,

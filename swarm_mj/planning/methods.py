@@ -1,50 +1,93 @@
-"""The planner's formation laws by name (`planner.method`): a registry.
+"""The built-in planning methods by name (`planner.method`): a registry, and the
+lookup of a user's `package.module:ClassName`.
 
-    law = method("consensus")(planner)  # one instance per planner: it may keep state
-    wanted, push = law.wanted(x, slots, adj, target, push)
+    cls = method("consensus")
+    planner = cls(scenario, initial_positions, rng)
+    waypoints = planner.step(obs)    # the interface of planning/interface.py
 
-Each entry is a `Method` subclass. Its class attributes say what the rest of
-the code needs to know of the law; `wanted` is the law itself: where the
-agents want to go in one iteration, before the speed bound and the safety
-filter (swarm_mj/planning/planner.py applies both, and the aggregation
-mission's own law, the same for every method).
+The built-ins are `Method`s: the interface's `step` is shared here (the
+time-varying pattern that flies single file past obstacles, the aggregation
+mission's law, the leader sent to its target, the speed-bounded combination
+with repulsion); each subclass's `wanted` is its formation law: where the
+agents want to go in one iteration, before all that.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from swarm_mj.planning import consensus, newton, topology
+from swarm_mj.planning import consensus, newton, repulsion, topology
+from swarm_mj.planning.interface import Observation, SwarmPlanner
+from swarm_mj.planning.obstacles import nearest_points
 
 if TYPE_CHECKING:
-    from swarm_mj.planning.planner import Planner
     from swarm_mj.planning.topology import Graph
+    from swarm_mj.scenario import Scenario
 
 
-class Method:
-    """A formation law, built once per planner (`Method(planner)`).
+class Method(SwarmPlanner):
+    """A built-in formation law, built once per run like any planner.
 
-    Class attributes:
+    Class attributes (besides the interface's):
       name: as `planner.method` spells it.
       default_step: `planner.step` where the scenario sets none.
       flown_step: the default step where the waypoints are flown by vehicles
         fed their measured positions (the physical model); None: default_step.
-      newton_repulsion: agents repel each other in the Newton form of eq 17.
-      holds_orientation: the law holds the slots' orientation, not only their
-        distances (renders draw the shape where the slots are, not where it
-        best fits the swarm).
     """
 
     name: ClassVar[str]
     default_step: ClassVar[float]
     flown_step: ClassVar[float | None] = None
-    newton_repulsion: ClassVar[bool] = False
-    holds_orientation: ClassVar[bool] = False
+    leader_tracks_path = True
 
-    def __init__(self, planner: Planner):
-        self.planner = planner
+    def __init__(
+        self,
+        scenario: Scenario,
+        initial_positions: np.ndarray,
+        rng: np.random.Generator | None = None,
+        **params: Any,
+    ):
+        if params:
+            raise TypeError(f"the built-in method {self.name!r} takes no params")
+        super().__init__(scenario, initial_positions, rng)
+        sw, pl, ms = scenario.swarm, scenario.planner, scenario.mission
+        x0 = np.asarray(initial_positions, dtype=float)
+        self.n = sw.agents
+        self.step_size = pl.step if pl.step is not None else self.default_step
+        self.eps_obstacle = repulsion.ranges(
+            pl.repulsion_range, pl.obstacle_range, sw.safety_distance
+        )[1]
+        self.previous = x0.copy()  # m, x(k-1): measured positions of the last iteration
+        self.leader = scenario.leader.id  # this iteration's (from the observation)
+        self.active = np.ones(self.n, dtype=bool)
+        # The time-varying pattern: a single file along the leader's trail.
+        self.single_file = False
+        self.file_order: np.ndarray | None = None
+        self.file_heading = np.array([1.0, 0.0, 0.0])
+        self.trail: list[np.ndarray] = []
+        self.clear_for = 0
+        anchor = x0[self.leader]
+        path_start = np.array(ms.start if ms.start is not None else anchor, float)
+        self.heading = _initial_heading(scenario, anchor, path_start)
+
+    def step(self, obs: Observation) -> np.ndarray:
+        """x(k+1) (N, 3): the law's wanted waypoints combined with the
+        repulsion within the speed bound; the leader steps to its target."""
+        x, target, leader = obs.positions, obs.leader_target, obs.leader
+        self.leader, self.active = leader, obs.active
+        slots = self._update_pattern(x, target, obs)
+        push = obs.repulsion
+        if self.scenario.mission.kind == "aggregation":
+            wanted = consensus.aggregation_step(x, obs.graph, leader, target)
+        else:
+            wanted, push = self.wanted(x, slots, obs.graph, target, push)
+        steps = repulsion.prioritised_step(wanted - x, push, obs.max_step)
+        steps[leader] = repulsion.clip_norm(target - x[leader], obs.max_step)
+        steps[~obs.active] = 0.0  # a lost vehicle no longer follows the plan (eq 2)
+        self.previous = x.copy()
+        return x + steps
 
     def wanted(
         self, x: np.ndarray, slots: np.ndarray, adj: Graph, target: np.ndarray, push: np.ndarray
@@ -54,6 +97,60 @@ class Method:
         force (N, 3); adj: the links that carried messages; target: the
         leader's target (3,); push: the repulsion, clipped to its range."""
         raise NotImplementedError
+
+    # ------------------------------------------------------------------ pattern
+
+    def _update_pattern(self, x: np.ndarray, target: np.ndarray, obs: Observation) -> np.ndarray:
+        """The slots in force at this iteration.
+
+        The nominal pattern, or, while any agent is within reshape_range of an
+        obstacle, a single file along the leader's trail: the formation pattern
+        is changed on-line so the swarm fits through passages the pattern does
+        not (the paper's social foraging). Followers are ranked by how far behind
+        the leader they are, so the file forms without crossings.
+        """
+        pl = self.scenario.planner
+        self.heading = _horizontal_unit(target - x[self.leader], self.heading)
+        if not (pl.reshape and obs.obstacles.count and self.scenario.mission.kind != "aggregation"):
+            return obs.slots
+        dist = obs.obstacle_distance.min(axis=1, initial=np.inf)[self.active]  # to the nearest
+        near = dist.size and float(dist.min()) < pl.reshape_range
+        # A leader parked at its target with the pattern's slots clear: the file
+        # may dissolve even with obstacles near (else it would stay for good
+        # when the target is less than a file's length past them).
+        if near and not (self._parked(x, target) and self._pattern_clear(target, obs)):
+            self.clear_for = 0
+            if not self.single_file or self.file_order[0] != self.leader:
+                self._start_file(x)
+        elif self.single_file:
+            self.clear_for += 1
+            if self.clear_for >= pl.reshape_hold:
+                self.single_file = False
+        if not self.single_file:
+            return obs.slots
+        self.trail.append(target.copy())
+        slots = np.zeros((self.n, 3))
+        ranks = np.arange(self.file_order.size) * self.scenario.swarm.spacing
+        slots[self.file_order] = _along_trail(np.asarray(self.trail), ranks, self.file_heading)
+        return slots
+
+    def _parked(self, x: np.ndarray, target: np.ndarray) -> bool:
+        return bool(np.linalg.norm(target - x[self.leader]) < 1e-6)
+
+    def _pattern_clear(self, target: np.ndarray, obs: Observation) -> bool:
+        """The nominal pattern placed on the leader's target is outside obstacle repulsion."""
+        slots = target + (obs.slots - obs.slots[self.leader])
+        _, d_slots = nearest_points(slots[self.active], obs.obstacles)
+        return bool(d_slots.min() >= self.eps_obstacle)
+
+    def _start_file(self, x: np.ndarray) -> None:
+        behind = -(x - x[self.leader]) @ self.heading
+        behind[self.leader] = -np.inf
+        order = np.argsort(behind, kind="stable")
+        self.file_order = order[self.active[order]]
+        self.file_heading = self.heading.copy()
+        self.trail = [x[self.leader].copy()]
+        self.single_file = True
 
 
 class Consensus(Method):
@@ -72,7 +169,7 @@ class Consensus(Method):
     holds_orientation = True
 
     def wanted(self, x, slots, adj, target, push):
-        p = self.planner
+        p = self
         # Followers add their neighbours' last displacements x(k) - x(k-1): the
         # swarm's velocity, shared by consensus, so a moving formation does not
         # lag its leader. Measured motion, not commanded steps: a vehicle that
@@ -101,12 +198,12 @@ class Paper(Method):
     # shape unfold past configurations that are local minima in the plane.
     PLANE_ONSET = 0.05
 
-    def __init__(self, planner: Planner):
-        super().__init__(planner)
+    def __init__(self, scenario, initial_positions, rng=None, **params):
+        super().__init__(scenario, initial_positions, rng, **params)
         self.zeta_prev: np.ndarray | None = None
 
     def wanted(self, x, slots, adj, target, push):
-        p = self.planner
+        p = self
         pl, spacing = p.scenario.planner, p.scenario.swarm.spacing
         # d_ij of the slots in force, on the links only (as desired_distances).
         desired = topology.row_norms(slots[adj.src] - slots[adj.dst])
@@ -122,7 +219,7 @@ class Paper(Method):
     def _lambda(self, x: np.ndarray, desired: np.ndarray, adj: Graph) -> float | np.ndarray:
         """lambda_i, (N, 1): adaptive (eq 19-21), or fixed (then a scalar: the
         same products as a column of it); `desired` per link of `adj`."""
-        p = self.planner
+        p = self
         pl = p.scenario.planner
         if not pl.adaptive:
             return p.step_size
@@ -138,8 +235,52 @@ METHODS: dict[str, type[Method]] = {m.name: m for m in (Consensus, Paper)}
 
 
 def method(name: str) -> type[Method]:
-    """The registered method `name`; ValueError (one line) for another name."""
+    """The registered method `name`; ValueError (one line) for another name (a
+    user's `package.module:ClassName` is imported above this room, by
+    swarm_mj/scenario/planners.py, and handed to the runner as a class)."""
     try:
         return METHODS[name]
-    except KeyError:
-        raise ValueError(f"planner.method: {name!r} is not one of {', '.join(METHODS)}") from None
+    except (KeyError, TypeError):
+        raise ValueError(
+            f"planner.method: {name!r} is not one of {', '.join(METHODS)}, nor a "
+            "package.module:ClassName"
+        ) from None
+
+
+def method_name(planner: type | object) -> str:
+    """What `planner.method` calls a planner class or instance: its registered
+    name, or `module:ClassName`."""
+    cls = planner if isinstance(planner, type) else type(planner)
+    if METHODS.get(getattr(cls, "name", None)) is cls:
+        return cls.name
+    return f"{cls.__module__}:{cls.__qualname__}"
+
+
+def _initial_heading(scenario: Scenario, anchor: np.ndarray, path_start: np.ndarray) -> np.ndarray:
+    ms = scenario.mission
+    if ms.kind == "tracking" and ms.end is not None:
+        return _horizontal_unit(np.asarray(ms.end) - path_start, np.array([1.0, 0, 0]))
+    if ms.goal is not None:
+        return _horizontal_unit(np.asarray(ms.goal) - anchor, np.array([1.0, 0, 0]))
+    return np.array([1.0, 0.0, 0.0])
+
+
+def _horizontal_unit(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    h = np.array([v[0], v[1], 0.0])
+    norm = np.sqrt(h.dot(h))  # np.linalg.norm(h) without its checks: the same bits
+    return h / norm if norm > 1e-9 else fallback
+
+
+def _along_trail(trail: np.ndarray, arc: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """Points (R, 3) at arc lengths `arc` (R,) back along `trail` (T, 3, oldest first)
+    from its newest point; beyond its oldest point the trail is extended
+    straight back along -heading."""
+    back = trail[::-1]
+    seg = np.linalg.norm(np.diff(back, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    out = np.empty((arc.size, 3))
+    for axis in range(3):
+        out[:, axis] = np.interp(arc, cum, back[:, axis])
+    beyond = arc > cum[-1]
+    out[beyond] = back[-1] - (arc[beyond] - cum[-1])[:, None] * heading
+    return out

@@ -1,9 +1,13 @@
-"""One planner iteration: topology, leader, mission reference, formation law,
-repulsion and the speed bound, for all agents at once.
+"""One planner iteration: the runner that hosts a planning method (a built-in or
+a user's, planning/interface.py) for all agents at once.
 
-The planner turns the agents' current positions x(k) into the next waypoints
-x(k+1). The ideal model feeds the waypoints straight back (the integrator of
-eq 1); the physical model flies them and feeds back the measured positions.
+The runner turns the agents' current positions x(k) into the next waypoints
+x(k+1): it finds the communication graph (link drops, blackouts), switches
+and hands over the lead, loses agents, computes the mission's leader target
+and the repulsion, asks the method for its waypoints (`step(obs)`), and
+guards them: speed bound, safety filter, altitude floor, speed bound. The
+ideal model feeds the waypoints straight back (the integrator of eq 1); the
+physical model flies them and feeds back the measured positions.
 """
 
 from __future__ import annotations
@@ -13,9 +17,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from swarm_mj.planning import consensus, leader, repulsion, topology
+from swarm_mj.planning import leader, repulsion, topology
 from swarm_mj.planning.formations import desired_distances, pattern_offsets
-from swarm_mj.planning.methods import method
+from swarm_mj.planning.interface import Observation, StepError, waypoints_of
+from swarm_mj.planning.methods import METHODS, method, method_name
 from swarm_mj.planning.obstacles import ObstacleSet, nearest_points, push_out
 from swarm_mj.planning.topology import Graph, JointConnectivity
 from swarm_mj.planning.trajectories import step_towards, trajectory_point
@@ -73,13 +78,16 @@ def obstacle_set(scenario: Scenario, *, known_only: bool = True) -> ObstacleSet:
 
 
 class Planner:
-    """The paper's planning layer for one swarm.
+    """The runner of one swarm's planning layer, hosting its method.
 
     Args:
       scenario: the validated scenario.
       initial_positions: (N, 3) m, x(0).
       rng: the generator for random leader switching.
       link_rng: the generator for link drops (`faults.link_drop_probability`).
+      method: the planning method: None (the scenario's `planner.method`,
+        built with `[planner.params]`), a class (built so), or an instance.
+      method_rng: the method's own generator (its constructor's `rng`).
     """
 
     def __init__(
@@ -88,14 +96,14 @@ class Planner:
         initial_positions: np.ndarray,
         rng: np.random.Generator,
         link_rng: np.random.Generator | None = None,
+        *,
+        method: type | object | None = None,
+        method_rng: np.random.Generator | None = None,
     ):
         sw, pl, ms = scenario.swarm, scenario.planner, scenario.mission
         self.scenario = scenario
         self.n = sw.agents
         self.dt = pl.dt
-        law = method(pl.method)
-        self.step_size = pl.step if pl.step is not None else law.default_step
-        self.law = law(self)  # the formation law (swarm_mj/planning/methods.py)
         bound = speed_bound(scenario)
         self.max_step = None if bound is None else bound * pl.dt  # m per iteration
         self.min_altitude = (
@@ -108,9 +116,11 @@ class Planner:
             offsets=None if sw.offsets is None else np.array(sw.offsets),
             columns=sw.columns,
         )
+        self.slots.flags.writeable = False  # shared with the method through its observations
         self.desired = desired_distances(self.slots)  # (N, N), for the metrics
-        self.eps_r = pl.repulsion_range or 2.0 * sw.safety_distance
-        self.eps_obstacle = pl.obstacle_range or self.eps_r
+        self.eps_r, self.eps_obstacle = repulsion.ranges(
+            pl.repulsion_range, pl.obstacle_range, sw.safety_distance
+        )
         self.rep = dict(gain=pl.repulsion_gain, c_r=pl.repulsion_cr, mu=pl.repulsion_mu)
         self.obstacles = obstacle_set(scenario)  # the known ones
         self.rng = rng
@@ -129,15 +139,28 @@ class Planner:
         self.path_start = np.array(ms.start if ms.start is not None else x0[self.leader], float)
         self.previous = x0.copy()  # m, x(k-1): measured positions of the last iteration
         self.previous_waypoints = x0.copy()  # m, the waypoints given at the last iteration
-        self.single_file = False
-        self.file_order: np.ndarray | None = None
-        self.file_heading = np.array([1.0, 0.0, 0.0])
-        self.trail: list[np.ndarray] = []
-        self.clear_for = 0
         self.switch_pending = False
-        self.heading = self._initial_heading()
         # (graph in range, active agents, connected) of the last iteration.
         self._last_connectivity: tuple[Graph, np.ndarray, bool] | None = None
+        if method_rng is None:
+            method_rng = np.random.default_rng(scenario.seed)
+        self.method = self._build_method(method, x0, method_rng)
+        self.method_name = method_name(self.method)
+        # The built-ins are trusted (their output is not checked, nor wrapped).
+        self.user_method = METHODS.get(self.method_name) is not type(self.method)
+
+    def _build_method(self, given, x0: np.ndarray, rng: np.random.Generator):
+        """The method instance: `given` as is, or built from a class (the given
+        one, or the scenario's registered method) with `[planner.params]`."""
+        if given is not None and not isinstance(given, type):
+            return given
+        cls = method(self.scenario.planner.method) if given is None else given
+        return cls(self.scenario, x0.copy(), rng, **self.scenario.planner.params)
+
+    @property
+    def single_file(self) -> bool:
+        """The method flies the swarm single file (built-ins, past obstacles)."""
+        return bool(getattr(self.method, "single_file", False))
 
     # ------------------------------------------------------------------ roles
 
@@ -171,14 +194,6 @@ class Planner:
         goal = np.asarray(ms.goal, float) + self.offset
         return bool(np.linalg.norm(x[self.leader] - goal) <= ms.tolerance)
 
-    def _initial_heading(self) -> np.ndarray:
-        ms = self.scenario.mission
-        if ms.kind == "tracking" and ms.end is not None:
-            return _horizontal_unit(np.asarray(ms.end) - self.path_start, np.array([1.0, 0, 0]))
-        if ms.goal is not None:
-            return _horizontal_unit(np.asarray(ms.goal) - self.anchor, np.array([1.0, 0, 0]))
-        return np.array([1.0, 0.0, 0.0])
-
     def reference(self, k: int) -> np.ndarray:
         """The mission's path point at iteration k, before the hand-over offset."""
         ms = self.scenario.mission
@@ -208,69 +223,11 @@ class Planner:
         goal = np.asarray(ms.goal, float) + self.offset
         return step_towards(x[lead], goal, ms.speed * self.dt) + push_obstacles[lead]
 
-    # ------------------------------------------------------------------ pattern
-
-    def _update_pattern(
-        self, x: np.ndarray, target: np.ndarray, obstacle_dist: np.ndarray
-    ) -> np.ndarray:
-        """The slots in force at this iteration (`obstacle_dist` (N, M): signed
-        distances to the known obstacles).
-
-        The nominal pattern, or, while any agent is within reshape_range of an
-        obstacle, a single file along the leader's trail: the formation pattern
-        is changed on-line so the swarm fits through passages the pattern does
-        not (the paper's social foraging). Followers are ranked by how far behind
-        the leader they are, so the file forms without crossings.
-        """
-        pl = self.scenario.planner
-        self.heading = _horizontal_unit(target - x[self.leader], self.heading)
-        if not (
-            pl.reshape and self.obstacles.count and self.scenario.mission.kind != "aggregation"
-        ):
-            return self.slots
-        dist = obstacle_dist.min(axis=1, initial=np.inf)[self.active]  # to the nearest
-        near = dist.size and float(dist.min()) < pl.reshape_range
-        # A leader parked at its target with the pattern's slots clear: the file
-        # may dissolve even with obstacles near (else it would stay for good
-        # when the target is less than a file's length past them).
-        if near and not (self._parked(x, target) and self._pattern_clear(target)):
-            self.clear_for = 0
-            if not self.single_file or self.file_order[0] != self.leader:
-                self._start_file(x)
-        elif self.single_file:
-            self.clear_for += 1
-            if self.clear_for >= pl.reshape_hold:
-                self.single_file = False
-        if not self.single_file:
-            return self.slots
-        self.trail.append(target.copy())
-        slots = np.zeros((self.n, 3))
-        ranks = np.arange(self.file_order.size) * self.scenario.swarm.spacing
-        slots[self.file_order] = _along_trail(np.asarray(self.trail), ranks, self.file_heading)
-        return slots
-
-    def _parked(self, x: np.ndarray, target: np.ndarray) -> bool:
-        return bool(np.linalg.norm(target - x[self.leader]) < 1e-6)
-
-    def _pattern_clear(self, target: np.ndarray) -> bool:
-        """The nominal pattern placed on the leader's target is outside obstacle repulsion."""
-        slots = target + (self.slots - self.slots[self.leader])
-        _, d_slots = nearest_points(slots[self.active], self.obstacles)
-        return bool(d_slots.min() >= self.eps_obstacle)
-
-    def _start_file(self, x: np.ndarray) -> None:
-        behind = -(x - x[self.leader]) @ self.heading
-        behind[self.leader] = -np.inf
-        order = np.argsort(behind, kind="stable")
-        self.file_order = order[self.active[order]]
-        self.file_heading = self.heading.copy()
-        self.trail = [x[self.leader].copy()]
-        self.single_file = True
-
     # ------------------------------------------------------------------ step
 
-    def step(self, positions: np.ndarray) -> PlannerStep:
-        """Compute x(k+1) from x(k) (N, 3) and advance the iteration counter."""
+    def step(self, positions: np.ndarray, velocities: np.ndarray | None = None) -> PlannerStep:
+        """Compute x(k+1) from x(k) (N, 3) m and advance the iteration counter.
+        `velocities` (N, 3) m/s: measured; None: (x(k) - x(k-1)) / dt."""
         x = np.asarray(positions, dtype=float)
         k = self.iteration
         faults = self.scenario.faults
@@ -296,30 +253,26 @@ class Planner:
         push_agents, push_obstacles = self._repulsion(x, surface, obstacle_dist, near)
         push = repulsion.clip_norm(push_agents + push_obstacles, self.eps_r)
         target = self._leader_target(x, push_obstacles)
-        slots = self._update_pattern(x, target, obstacle_dist)
-        kind = self.scenario.mission.kind
-
-        if kind == "aggregation":
-            wanted = consensus.aggregation_step(x, adj, self.leader, target)
-        else:
-            wanted, push = self.law.wanted(x, slots, adj, target, push)
-        steps = repulsion.prioritised_step(wanted - x, push, self.max_step)
-        steps[self.leader] = repulsion.clip_norm(target - x[self.leader], self.max_step)
-        steps[~self.active] = 0.0  # a lost vehicle no longer follows the plan (eq 2)
-        safe = self._safety_filter(x + steps)
-        # The ground is a constraint like any obstacle: a hand-over or a sagging
-        # neighbour must never steer the swarm into it.
-        safe[self.active, 2] = np.maximum(safe[self.active, 2], self.min_altitude)
-        nxt = x + repulsion.clip_norm(safe - x, self.max_step)
-        if self.scenario.mission.kind == "tracking" and self.active[self.leader]:
-            # A tracking leader steps from its last waypoint, not from where its
-            # vehicle is: its waypoints are the path (within the speed bound)
-            # whatever the vehicle's lag, instead of a path slowed by it, which
-            # at the bound never catches up (identical in the ideal model, where
-            # the two coincide). Leader tracking RMSE on tracking-sinusoidal,
-            # seeds 1 and 3, PID: 0.20 and 0.17 m before, 0.07 and 0.06 after.
-            last = self.previous_waypoints[self.leader]
-            nxt[self.leader] = last + repulsion.clip_norm(target - last, self.max_step)
+        delivered = np.stack([adj.src, adj.dst], axis=1)[adj.src < adj.dst]
+        if velocities is None:
+            velocities = (x - self.previous) / self.dt
+        obs = Observation(
+            iteration=k,
+            dt=self.dt,
+            positions=_frozen(x),
+            velocities=_frozen(velocities),
+            active=_frozen(self.active),
+            links=_frozen(delivered),
+            graph=adj,
+            leader=self.leader,
+            leader_target=_frozen(target),
+            obstacles=self.obstacles,
+            obstacle_distance=_frozen(obstacle_dist),
+            max_step=self.max_step,
+            slots=self.slots,
+            repulsion=_frozen(push),
+        )
+        nxt = self._guard(x, self._ask(obs), target)
         self.previous = x.copy()
         self.previous_waypoints = nxt.copy()
         self.iteration += 1
@@ -332,11 +285,52 @@ class Planner:
             connected=connected,
             single_file=self.single_file,
             links_up=adj.links,
-            delivered=np.stack([adj.src, adj.dst], axis=1)[adj.src < adj.dst],
+            delivered=delivered,
             jointly_connected=self.joint.update(
                 k, adj, self.active, connected=connected if adj is in_range else None
             ),
         )
+
+    def _ask(self, obs: Observation) -> np.ndarray:
+        """The method's waypoints (N, 3). A user's method that raises, or returns
+        anything but N finite waypoints, stops the run (StepError)."""
+        if not self.user_method:
+            return np.asarray(self.method.step(obs), dtype=float)
+        try:
+            return waypoints_of(self.method.step(obs), self.n)
+        except Exception as exc:  # noqa: BLE001 - the user's code: the run reports it
+            raise StepError(self.method_name, obs.iteration, exc) from exc
+
+    def _guard(self, x: np.ndarray, proposed: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """The waypoints as flown, whatever the method proposed: lost agents stay,
+        each waypoint within the speed bound, then the safety filter, the
+        altitude floor and the speed bound again (the filter may push an agent
+        further)."""
+        proposed = proposed.copy()
+        proposed[~self.active] = x[~self.active]  # a lost vehicle no longer follows the plan
+        if self.max_step is not None:
+            step = proposed - x
+            # Rows beyond the bound by more than rounding are brought back to it
+            # (the built-ins already propose steps within it, left as they are).
+            over = topology.row_norms(step) > self.max_step * (1.0 + 1e-9)
+            if over.any():
+                proposed[over] = x[over] + repulsion.clip_norm(step[over], self.max_step)
+        safe = self._safety_filter(proposed)
+        # The ground is a constraint like any obstacle: a hand-over or a sagging
+        # neighbour must never steer the swarm into it.
+        safe[self.active, 2] = np.maximum(safe[self.active, 2], self.min_altitude)
+        nxt = x + repulsion.clip_norm(safe - x, self.max_step)
+        lead_on_path = getattr(self.method, "leader_tracks_path", False)
+        if lead_on_path and self.scenario.mission.kind == "tracking" and self.active[self.leader]:
+            # A tracking leader steps from its last waypoint, not from where its
+            # vehicle is: its waypoints are the path (within the speed bound)
+            # whatever the vehicle's lag, instead of a path slowed by it, which
+            # at the bound never catches up (identical in the ideal model, where
+            # the two coincide). Leader tracking RMSE on tracking-sinusoidal,
+            # seeds 1 and 3, PID: 0.20 and 0.17 m before, 0.07 and 0.06 after.
+            last = self.previous_waypoints[self.leader]
+            nxt[self.leader] = last + repulsion.clip_norm(target - last, self.max_step)
+        return nxt
 
     def _is_connected(self, in_range: Graph) -> bool:
         """topology.is_connected(in_range, self.active), kept from the last
@@ -397,7 +391,7 @@ class Planner:
             x,
             self.eps_r,
             active=self.active,
-            newton=self.law.newton_repulsion,
+            newton=bool(getattr(self.method, "newton_repulsion", False)),
             candidates=near,
             **self.rep,
         )
@@ -407,22 +401,8 @@ class Planner:
         return agents, obstacles
 
 
-def _horizontal_unit(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
-    h = np.array([v[0], v[1], 0.0])
-    norm = np.sqrt(h.dot(h))  # np.linalg.norm(h) without its checks: the same bits
-    return h / norm if norm > 1e-9 else fallback
-
-
-def _along_trail(trail: np.ndarray, arc: np.ndarray, heading: np.ndarray) -> np.ndarray:
-    """Points (R, 3) at arc lengths `arc` (R,) back along `trail` (T, 3, oldest first)
-    from its newest point; beyond its oldest point the trail is extended
-    straight back along -heading."""
-    back = trail[::-1]
-    seg = np.linalg.norm(np.diff(back, axis=0), axis=1)
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    out = np.empty((arc.size, 3))
-    for axis in range(3):
-        out[:, axis] = np.interp(arc, cum, back[:, axis])
-    beyond = arc > cum[-1]
-    out[beyond] = back[-1] - (arc[beyond] - cum[-1])[:, None] * heading
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """A read-only copy: the method cannot change what the runner goes on with."""
+    out = np.array(a, dtype=None)
+    out.flags.writeable = False
     return out

@@ -98,6 +98,15 @@ def obstacle_repulsion(
     return np.einsum("ij,ijk->ik", mag, unit)
 
 
+def ranges(
+    repulsion_range: float | None, obstacle_range: float | None, safety_distance: float
+) -> tuple[float, float]:
+    """(eps_r, the obstacle range) in m: `planner.repulsion_range` (default twice
+    the safety distance) and `planner.obstacle_range` (default eps_r)."""
+    eps_r = repulsion_range or 2.0 * safety_distance
+    return eps_r, obstacle_range or eps_r
+
+
 def clip_norm(steps: np.ndarray, limit: float | np.ndarray | None) -> np.ndarray:
     """Scale each row of `steps` (N, 3) down to at most `limit` metres (None: unbounded)."""
     if limit is None:

@@ -19,8 +19,9 @@ def _fail(label: str, field: str, message: str) -> None:
     raise ScenarioError(f"{label}: {field}: {message}")
 
 
-def check_scenario(s: Scenario, label: str) -> None:
-    """Every check that involves more than one field."""
+def check_scenario(s: Scenario, label: str, *, imports: bool = True) -> None:
+    """Every check that involves more than one field. `imports`: import a user's
+    planner class to check it (False: a saved run, read where it may not be)."""
     n = s.swarm.agents
     sw, ms, pl = s.swarm, s.mission, s.planner
     if s.leader.id >= n:
@@ -64,6 +65,7 @@ def check_scenario(s: Scenario, label: str) -> None:
             "planner.feedforward",
             f"must be < 1 (at 1 the formation oscillates), got {pl.feedforward:g}",
         )
+    _check_method(s, label, imports)
     if pl.method == "consensus" and pl.step is not None and pl.step > 1.0:
         _fail(label, "planner.step", f"the consensus gain must be in (0, 1], got {pl.step:g}")
     if pl.repulsion_range is not None and pl.repulsion_range < sw.safety_distance:
@@ -78,6 +80,25 @@ def check_scenario(s: Scenario, label: str) -> None:
     if sw.formation not in ("none", "offsets") or sw.offsets is not None:
         _check_formation_graph(s, label)
     _check_faults(s, label)
+
+
+def _check_method(s: Scenario, label: str, imports: bool) -> None:
+    """A built-in takes no `[planner.params]`; a user's class must import and be
+    a planner class (UserClassError, one line)."""
+    from swarm_mj.planning.methods import METHODS
+    from swarm_mj.scenario.planners import planner_class
+
+    pl = s.planner
+    if pl.method in METHODS:
+        if pl.params:
+            _fail(
+                label,
+                "planner.params",
+                f"the built-in method {pl.method!r} takes no params (its settings are "
+                f"[planner] keys); got {', '.join(pl.params)}",
+            )
+    elif imports:
+        planner_class(pl.method, f"{label}: planner.method")
 
 
 def _check_formation_graph(s: Scenario, label: str) -> None:

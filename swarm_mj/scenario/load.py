@@ -161,7 +161,7 @@ def apply_overrides(raw: dict[str, Any], overrides: Mapping[str, Any], label: st
             section[field] = value
             continue
         # A key of a nested table: faults.wind.gust_std=0.01
-        if tables[name][field].kind not in ("table", "tables"):
+        if tables[name][field].kind not in ("table", "tables", "params"):
             raise ScenarioError(f"{label}: {name}.{field}: not a table")
         nested = section.setdefault(field, {})
         if not isinstance(nested, dict):
@@ -276,9 +276,10 @@ def _quoted(values: Iterable[str]) -> str:
     return " or ".join(f'"{v}"' for v in values)
 
 
-def from_dict(raw: Mapping[str, Any], *, source: str = "<dict>") -> Scenario:
-    """Validate a raw scenario table into a `Scenario`."""
+def from_dict(raw: Mapping[str, Any], *, source: str = "<dict>", imports: bool = True) -> Scenario:
+    """Validate a raw scenario table into a `Scenario`. `imports`: import a user's
+    planner class to check it (False for a saved run: see `check_scenario`)."""
     scenario = parse_table(Scenario, raw, source)
     scenario = scenario.replace(source=source)
-    check_scenario(scenario, source)
+    check_scenario(scenario, source, imports=imports)
     return scenario

@@ -39,6 +39,8 @@ def _tables() -> list[tuple[str, type, Spec | None]]:
 
 
 def _default_text(f: dataclasses.Field) -> str:
+    if f.default is REQUIRED and f.default_factory is not REQUIRED:
+        return f"`{_toml(f.default_factory())}`"
     if f.default is REQUIRED:
         return "required"
     if f.default is None:
@@ -116,6 +118,8 @@ def _toml(value: Any) -> str:
         return json.dumps(value, ensure_ascii=False)
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml(v) for v in value) + "]"
+    if isinstance(value, dict):  # an inline table (planner.params)
+        return "{" + ", ".join(f"{json.dumps(k)} = {_toml(v)}" for k, v in value.items()) + "}"
     raise TypeError(f"no TOML for {value!r}")
 
 

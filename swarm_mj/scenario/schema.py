@@ -17,6 +17,7 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from swarm_mj.common.userclass import is_class_name
 from swarm_mj.planning.formations import PATTERNS
 from swarm_mj.planning.methods import METHODS as PLANNER_METHODS
 from swarm_mj.planning.trajectories import TRAJECTORIES
@@ -39,7 +40,8 @@ REQUIRED = dataclasses.MISSING
 class Spec:
     """What one field accepts, and what the reference page says of it."""
 
-    # integer, number, boolean, string, choice, vec3, positions, start, box, table, tables
+    # integer, number, boolean, string, choice, method, params, vec3, positions,
+    # start, box, table, tables
     kind: str
     doc: str
     unit: str = ""
@@ -70,6 +72,8 @@ class Spec:
         """Range or choices, for people."""
         if self.kind == "choice":
             return "one of " + ", ".join(self.choices)
+        if self.kind == "method":
+            return "one of " + ", ".join(self.choices) + ", or package.module:ClassName"
         if self.kind == "integer":
             if self.lo is not None and self.hi is not None:
                 return f"{self.lo} to {self.hi}"
@@ -91,6 +95,8 @@ _TYPES = {
     "boolean": "boolean",
     "string": "string",
     "choice": "string",
+    "method": "string",
+    "params": "table (any keys)",
     "vec3": "[x, y, z]",
     "positions": "list of [x, y, z]",
     "start": '"random" or list of [x, y, z]',
@@ -122,6 +128,17 @@ def text(default: Any = REQUIRED, **spec):
 
 def choice(options: tuple[str, ...], default: Any = REQUIRED, **spec):
     return _field(default, Spec("choice", choices=tuple(options), **spec))
+
+
+def method_name(options: tuple[str, ...], default: str, **spec):
+    """A registered name, or a user's class as `package.module:ClassName`
+    (imported and checked when the scenario is: checks.py)."""
+    return _field(default, Spec("method", choices=tuple(options), **spec))
+
+
+def params(**spec):
+    """A table of any keys, passed through (to a user's class); {} by default."""
+    return dataclasses.field(default_factory=dict, metadata={SCHEMA: Spec("params", **spec)})
 
 
 def vec3(default: Any = None, *, positive: bool = False, bound: float = 1e6, **spec):
@@ -277,7 +294,14 @@ class MissionSpec:
 class PlannerSpec:
     """The formation planner, which turns the swarm's positions into waypoints."""
 
-    method: str = choice(METHODS, "consensus", doc="the planning law")
+    method: str = method_name(
+        METHODS,
+        "consensus",
+        doc="the planning law: a built-in, or a user's planner class (docs/methods.md)",
+    )
+    params: dict[str, Any] = params(
+        doc="a user planner's own keys, passed to its constructor (not for the built-ins)"
+    )
     dt: float = real(0.1, positive=True, hi=100.0, unit="s", doc="per iteration")
     step: float | None = real(
         None,
@@ -495,6 +519,11 @@ def used(cls: type, name: str, values: Mapping[str, Any]) -> bool:
     return value in allowed and used(cls, other, values)
 
 
+def _is_params(cls: type, name: str) -> bool:
+    spec = _spec_of(cls, name)
+    return spec is not None and spec.kind == "params"
+
+
 def _spec_of(cls: type, name: str) -> Spec | None:
     return next((spec for f, spec in specs(cls) if f.name == name), None)
 
@@ -507,9 +536,14 @@ def _resolved(value: Any) -> Any:
     if dataclasses.is_dataclass(value):
         values = {f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
         cls = type(value)
+        # An empty planner.params is left out: the resolved scenarios of runs
+        # before it existed stay as they were (it loads back as its default).
+        values = {k: v for k, v in values.items() if v or not _is_params(cls, k)}
         return {k: _resolved(v) if used(cls, k, values) else None for k, v in values.items()}
     if isinstance(value, (list, tuple)):
         return [_resolved(v) for v in value]
+    if isinstance(value, dict):  # planner.params: a copy, so the scenario keeps its own
+        return {k: _resolved(v) for k, v in value.items()}
     return value
 
 
@@ -582,6 +616,37 @@ def did_you_mean(word: str, options: Any) -> str:
     return f" (did you mean {hint[0]!r}?)" if hint else ""
 
 
+def _method(spec: Spec, v: Any) -> str:
+    if isinstance(v, str) and (v in spec.choices or is_class_name(v)):
+        return v
+    raise ValueError(
+        f"{show_value(v)} is not one of {', '.join(spec.choices)}, nor a "
+        f"package.module:ClassName{did_you_mean(v, spec.choices) if isinstance(v, str) else ''}"
+    )
+
+
+def _params(spec: Spec, v: Any) -> dict[str, Any]:
+    if not isinstance(v, dict):
+        raise ValueError(f"expected a table, got {show_value(v)}")
+    return {key: _plain(value, key) for key, value in v.items()}
+
+
+def _plain(value: Any, where: str) -> Any:
+    """A TOML value that goes into JSON as it is (a date or time does not)."""
+    if isinstance(value, dict):
+        return {k: _plain(v, f"{where}.{k}") for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v, f"{where}[{i}]") for i, v in enumerate(value)]
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"{where}: must be finite, got {value}")
+    if value is None or isinstance(value, (str, int, float, bool)):
+        return value
+    raise ValueError(
+        f"{where}: expected a string, number, boolean, array or table, got "
+        f"{type(value).__name__} {show_value(value)}"
+    )
+
+
 def _vec3(spec: Spec, v: Any) -> Vec3:
     if not isinstance(v, (list, tuple)) or len(v) != 3:
         raise ValueError(f"expected 3 numbers [x, y, z], got {show_value(v)}")
@@ -630,6 +695,8 @@ _PARSERS = {
     "boolean": _boolean,
     "string": _string,
     "choice": _choice,
+    "method": _method,
+    "params": _params,
     "vec3": _vec3,
     "positions": _positions,
     "start": _start,

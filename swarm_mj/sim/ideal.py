@@ -7,19 +7,20 @@ from typing import Any
 import numpy as np
 
 from swarm_mj.common.errors import UserCodeError
-from swarm_mj.planning.planner import Planner
 from swarm_mj.scenario import Scenario
 from swarm_mj.sim.faults import Sensor
+from swarm_mj.sim.planners import new_planner, plan
 from swarm_mj.sim.record import IterationRecord
-from swarm_mj.sim.streams import STREAM_LEADER, STREAM_LINKS, STREAM_NOISE
+from swarm_mj.sim.streams import STREAM_NOISE
 
 
-def run_ideal(scenario: Scenario, x0: np.ndarray, streams, bar):
+def run_ideal(scenario: Scenario, x0: np.ndarray, streams, bar, method=None):
     """The paper's integrator model: every agent reaches its waypoint (eq 1),
     computed from its measured position (with `faults.position_noise`).
+    `method`: the planning method (see `Planner`); None: the scenario's.
     Returns (trajectory, planner, status, None, extra)."""
     dt = scenario.planner.dt
-    planner = Planner(scenario, x0, streams[STREAM_LEADER], streams[STREAM_LINKS])
+    planner = new_planner(scenario, x0, streams, method)
     record = IterationRecord(scenario.iterations, scenario.agents, dt, x0)
     # No delay: an integrator knows where it is (where it was sent), and a
     # delayed copy of its own position would feed back as a spurious dynamic.
@@ -38,7 +39,7 @@ def run_ideal(scenario: Scenario, x0: np.ndarray, streams, bar):
             if bar is not None:
                 bar.update(k)
             measured, _ = sensor.read(record.positions[k])
-            out = planner.step(measured)
+            out = plan(planner, measured)
             record.step(k, out)
             record.reached(k, out.positions, planner.active)
             done = k + 1

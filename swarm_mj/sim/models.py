@@ -21,8 +21,9 @@ from swarm_mj.scenario import Scenario, ScenarioError, WindSpec
 from swarm_mj.sim.ideal import run_ideal
 
 # A run: (scenario as prepared, x(0), random streams, progress bar or None,
-# controller) -> (trajectory, planner, status, contacts or None, extra metrics).
-Run = Callable[[Scenario, np.ndarray, Any, Any, str], tuple]
+# controller, planning method or None) -> (trajectory, planner, status,
+# contacts or None, extra metrics).
+Run = Callable[[Scenario, np.ndarray, Any, Any, str, Any], tuple]
 
 
 @dataclass(frozen=True)
@@ -69,8 +70,8 @@ class Model:
         return f"{self.name}{sep}{controller}" if self.controlled else self.name
 
 
-def _run_ideal(scenario, x0, streams, bar, controller):
-    return run_ideal(scenario, x0, streams, bar)
+def _run_ideal(scenario, x0, streams, bar, controller, method=None):
+    return run_ideal(scenario, x0, streams, bar, method)
 
 
 def _ideal_unmodelled(scenario: Scenario) -> str | None:
@@ -94,10 +95,10 @@ def _ideal_unmodelled(scenario: Scenario) -> str | None:
 
 
 # The physical model imports MuJoCo and the compiled loop: only when used.
-def _run_physical(scenario, x0, streams, bar, controller):
+def _run_physical(scenario, x0, streams, bar, controller, method=None):
     from swarm_mj.sim.physical import run_physical
 
-    return run_physical(scenario, controller, x0, streams, bar)
+    return run_physical(scenario, controller, x0, streams, bar, method=method)
 
 
 def _check_physical(scenario: Scenario) -> None:

@@ -22,14 +22,15 @@ from controllers.reference import acceleration_limit
 from controllers.vehicle import VehicleError, vehicle_params
 from swarm_mj.common.errors import UserCodeError
 from swarm_mj.common.paths import vehicle_path
-from swarm_mj.planning.methods import method
-from swarm_mj.planning.planner import Planner, speed_bound
+from swarm_mj.planning.methods import METHODS
+from swarm_mj.planning.planner import speed_bound
 from swarm_mj.scenario import Scenario, ScenarioError
 from swarm_mj.sim.contacts import ContactCounter
 from swarm_mj.sim.faults import Sensor, Wind
 from swarm_mj.sim.kernels import FLIPPED, OK, UNSTABLE, FlightLoop
+from swarm_mj.sim.planners import new_planner, plan
 from swarm_mj.sim.record import IterationRecord
-from swarm_mj.sim.streams import STREAM_LEADER, STREAM_LINKS, STREAM_NOISE, STREAM_WIND
+from swarm_mj.sim.streams import STREAM_NOISE, STREAM_WIND
 
 # Speed bound (m/s) for physical runs whose scenario sets none: the paper's
 # unbounded jumps cannot be flown; 1.5 m/s is above the tracking paths' peak speed (1.3).
@@ -47,8 +48,9 @@ def physical_defaults(scenario: Scenario) -> dict[str, float]:
     if speed_bound(scenario) is None:
         out["max_speed"] = DEFAULT_MAX_SPEED
     # The method's step for vehicles fed their measured positions (the
-    # consensus gain 0.7: see swarm_mj/planning/methods.py).
-    flown_step = method(pl.method).flown_step
+    # consensus gain 0.7: see swarm_mj/planning/methods.py); a user's planner
+    # does not read planner.step.
+    flown_step = METHODS[pl.method].flown_step if pl.method in METHODS else None
     if flown_step is not None and pl.step is None:
         out["step"] = flown_step
     return out
@@ -84,13 +86,14 @@ def check_vehicle(scenario: Scenario) -> None:
 
 
 def run_physical(
-    scenario: Scenario, controller: str, x0: np.ndarray, streams, progress=None
+    scenario: Scenario, controller: str, x0: np.ndarray, streams, progress=None, *, method=None
 ) -> tuple:
     """Fly the scenario; returns (trajectory, planner, status, contacts, extra metrics).
 
-    `streams`: the run's random generators (`swarm_mj.sim.streams.random_streams`).
+    `streams`: the run's random generators (`swarm_mj.sim.streams.random_streams`);
+    `method`: the planning method (see `Planner`); None: the scenario's.
     """
-    flight = _Flight(scenario, controller, x0, streams)
+    flight = _Flight(scenario, controller, x0, streams, method)
     flight.fly(progress)
     return flight.outcome()
 
@@ -147,7 +150,7 @@ class _Flight:
     """One physical run: the scene, the flight loop, the sensing, the planner and
     what is recorded and scored, flown iteration by iteration (`fly`)."""
 
-    def __init__(self, scenario: Scenario, controller: str, x0: np.ndarray, streams):
+    def __init__(self, scenario: Scenario, controller: str, x0: np.ndarray, streams, method=None):
         import time
 
         t_setup = time.perf_counter()
@@ -158,7 +161,7 @@ class _Flight:
         self._build_loop()
         self._build_sensing(streams)
         n = self.n
-        self.planner = Planner(scenario, x0, streams[STREAM_LEADER], streams[STREAM_LINKS])
+        self.planner = new_planner(scenario, x0, streams, method)
         self.record_every = max(1, round(1.0 / (RECORD_HZ * self.dt)))
         self.record = IterationRecord(scenario.iterations, n, scenario.planner.dt, self.position)
         # (qpos, time, tracking error) at RECORD_HZ, one tuple per sample: one
@@ -313,7 +316,7 @@ class _Flight:
         and the first step's commands."""
         loop = self.loop
         position, velocity = self.measure()
-        out = self.planner.step(position)
+        out = plan(self.planner, position, velocity)
         self.record.step(k, out)
         self.live = self.planner.active
         loop.set_live(self.live)  # a lost vehicle's motors stop

@@ -87,7 +87,8 @@ class Result:
         except (ValueError, KeyError, TypeError):
             raise ScenarioError(f"{folder / 'metrics.json'}: not the metrics of a run") from None
         raw.pop("source", None)
-        scenario = from_dict(raw, source=str(folder / "metrics.json"))
+        # A user's planner need not be importable where a saved run is read.
+        scenario = from_dict(raw, source=str(folder / "metrics.json"), imports=False)
         with np.load(folder / "trajectory.npz") as t:
             trajectory = {key: t[key] for key in t.files}
         return cls(
@@ -137,13 +138,17 @@ def simulate(
     overrides: dict[str, Any] | list[str] | None = None,
     controller: str = "lqr",
     progress: bool = False,
+    planner: type | object | None = None,
 ) -> Result:
     """Run a scenario and return its `Result`.
 
     `scenario` is a `Scenario`, a built-in name or a TOML path; `overrides` are
     dotted keys applied when loading by name or path; `seed` replaces the
     scenario's seed; `controller` flies the physical model; `progress` shows a
-    progress bar on a terminal.
+    progress bar on a terminal. `planner`: the planning method instead of the
+    scenario's `planner.method`: a class (built as the scenario's would be,
+    with its `[planner.params]`) or a ready instance (its state carries over
+    if it is used twice); the scenario then names it `module:ClassName`.
     """
     t_setup = time.perf_counter()
     if not isinstance(scenario, Scenario):
@@ -152,6 +157,8 @@ def simulate(
         raise ValueError("overrides apply when loading: pass a name or path, or use load_scenario")
     if seed is not None:
         scenario = with_seed(scenario, seed)
+    if planner is not None:
+        scenario = with_planner(scenario, planner)
     entry = get_model(model)
 
     radius = vehicle_radius(scenario)
@@ -165,7 +172,7 @@ def simulate(
         bar = Progress(scenario.iterations, f"{scenario.name} ({model})", weight=entry.weight)
     t_loop = time.perf_counter()
     try:
-        flight = entry.run(scenario, x, streams, bar, controller)
+        flight = entry.run(scenario, x, streams, bar, controller, planner)
     finally:
         if bar is not None:
             bar.close()
@@ -187,6 +194,22 @@ def simulate(
     if status["status"] == "interrupted":
         raise Interrupted(result)
     return result
+
+
+def with_planner(scenario: Scenario, planner: type | object) -> Scenario:
+    """The scenario naming `planner` (a class or an instance) as its method."""
+    from dataclasses import replace
+
+    from swarm_mj.planning.methods import METHODS, method_name
+
+    name = method_name(planner)
+    if not callable(getattr(planner, "step", None)):
+        raise UserClassError(f"planner: {name}: has no step(obs) method (planning/interface.py)")
+    if name in METHODS and scenario.planner.params:
+        raise ScenarioError(
+            f"{scenario.source}: planner.params: the built-in method {name!r} takes no params"
+        )
+    return scenario.replace(planner=replace(scenario.planner, method=name))
 
 
 def final_target(scenario: Scenario, planner: Planner) -> np.ndarray:

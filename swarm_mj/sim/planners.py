@@ -1,0 +1,49 @@
+"""The run's planning method built for the runner (swarm_mj/planning/planner.py),
+and a user's planner failing said as the CLI says user errors: a constructor
+that raises is a UserClassError (exit 2), a `step` that raises or returns bad
+waypoints a UserCodeError (the run ends with status error)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm_mj.common.errors import UserClassError, UserCodeError
+from swarm_mj.planning.interface import StepError
+from swarm_mj.planning.methods import METHODS, method_name
+from swarm_mj.planning.planner import Planner, PlannerStep
+from swarm_mj.scenario import Scenario
+from swarm_mj.scenario.planners import planner_class
+
+
+def build_method(scenario: Scenario, given, x0: np.ndarray, rng: np.random.Generator):
+    """The method instance: `given` (an instance) as is, else the given class or
+    the scenario's `planner.method`, built with its `[planner.params]`."""
+    if given is not None and not isinstance(given, type):
+        return given
+    cls = planner_class(scenario.planner.method) if given is None else given
+    if cls in METHODS.values():
+        return cls(scenario, x0.copy(), rng, **scenario.planner.params)
+    try:
+        return cls(scenario, x0.copy(), rng, **scenario.planner.params)
+    except Exception as exc:  # noqa: BLE001 - the user's constructor failed
+        text = " ".join(str(exc).split())
+        raise UserClassError(
+            f"{scenario.source}: planner.method: {method_name(cls)}: its constructor raised "
+            f"{type(exc).__name__}" + (f": {text}" if text else "")
+        ) from None
+
+
+def new_planner(scenario: Scenario, x0: np.ndarray, streams, method=None) -> Planner:
+    """The runner for a model's run, with the method built (`build_method`)."""
+    from swarm_mj.sim.streams import STREAM_LEADER, STREAM_LINKS, STREAM_PLANNER
+
+    built = build_method(scenario, method, x0, streams[STREAM_PLANNER])
+    return Planner(scenario, x0, streams[STREAM_LEADER], streams[STREAM_LINKS], method=built)
+
+
+def plan(planner: Planner, positions: np.ndarray, velocities=None) -> PlannerStep:
+    """`planner.step`, a user's planner failing as UserCodeError."""
+    try:
+        return planner.step(positions, velocities)
+    except StepError as exc:
+        raise UserCodeError("planner", exc.name, exc.iteration, exc.error) from exc.error
