@@ -78,10 +78,10 @@ def _interrupt_at(monkeypatch, iteration):
 
     real = Planner.step
 
-    def step(self, positions):
+    def step(self, positions, velocities=None):
         if self.iteration == iteration:
             raise KeyboardInterrupt
-        return real(self, positions)
+        return real(self, positions, velocities)
 
     monkeypatch.setattr(Planner, "step", step)
 
