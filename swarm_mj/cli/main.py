@@ -72,6 +72,19 @@ def non_negative_int(text: str) -> int:
     return value
 
 
+class ControllerChoices(tuple):
+    """`--controller`'s choices: the registry's names (listed by --help and by
+    argparse's one-line error), and any `package.module:ClassName` (a user's
+    controller, imported when the run begins)."""
+
+    def __contains__(self, value) -> bool:
+        return tuple.__contains__(self, value) or (isinstance(value, str) and ":" in value)
+
+
+CONTROLLER_CHOICES = ControllerChoices(CONTROLLERS)
+CONTROLLER_HELP = "physical model only: a built-in or package.module:ClassName; default: lqr"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="swarm-mj", description="Consensus-based control of quadrotor swarms.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
@@ -91,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", help="built-in name or path to a TOML file")
     run.add_argument("--model", choices=MODELS, default="ideal", help="default: ideal")
     run.add_argument(
-        "--controller", choices=CONTROLLERS, default="lqr", help="physical model only; default: lqr"
+        "--controller", choices=CONTROLLER_CHOICES, default="lqr", help=CONTROLLER_HELP
     )
     run.add_argument("--seed", type=non_negative_int, help="replace the scenario's seed")
     run.add_argument(
@@ -157,7 +170,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=[4, 16, 64, 256, 1024],
         help="swarm sizes for the planner alone (default: 4,16,64,256,1024)",
     )
-    bench.add_argument("--controller", choices=CONTROLLERS, default="lqr", help="default: lqr")
+    bench.add_argument(
+        "--controller",
+        choices=CONTROLLER_CHOICES,
+        default="lqr",
+        help="a built-in or package.module:ClassName; default: lqr",
+    )
     bench.add_argument("--json", action="store_true", help="print the numbers as JSON")
 
     swp = sub.add_parser(

@@ -84,6 +84,9 @@ SCALARS = np.dtype(
 OK, UNSTABLE, FLIPPED, RUNAWAY = 0, 1, 2, 3
 # The control laws' branches (their registry codes).
 LQR, PID = CONTROLLERS["lqr"].code, CONTROLLERS["pid"].code
+# A controller outside the loop (a user's, in Python): its rotor thrusts come
+# through `apply_commands`, never through `step`'s control.
+USER = -1
 # MuJoCo's warnings of a state gone bad (it resets the state when it sees one).
 _BAD_QACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 _BAD_QVEL = int(mujoco.mjtWarning.mjWARN_BADQVEL)
@@ -196,6 +199,29 @@ def _step(b, score, control, use_measured, check, controller, work, rot):
 
 
 @_compiled
+def apply_commands(b, commands):
+    """The control half of `step` for a controller that is not compiled in (a
+    user's, run from Python): the rotors' wrench from their present thrust
+    into xfrc_applied, then the lag towards `commands` (N, 4), rotor thrusts
+    clamped to their range; no law and no mixer (the controller returns rotor
+    thrusts). The same rotor functions `step` calls, vehicle by vehicle."""
+    work = np.empty((WORK_ROWS, WORK_COLUMNS))
+    rot = np.empty((3, 3))
+    qpos, adr, st = b.qpos, b.adr, b.state
+    c = b.constants[0]
+    q = work[21]
+    for i in range(st.shape[0]):
+        s = st[i]
+        for a in range(4):
+            q[a] = qpos[adr[i, 0] + 3 + a]
+        rotors.rotation(q, rot)
+        rotors.rotor_wrench(s, c, rot, b.xfrc[adr[i, 2]], work)
+        rotors.rotor_lag(s, c, commands[i])
+    b.scalars[0].steps += 1.0
+    b.scalars[0].first = 0.0
+
+
+@_compiled
 def new_waypoint(st, scalars, constants, waypoint):
     """The reference's next path segment for every vehicle, towards `waypoint` (N, 3)."""
     c = constants[0]
@@ -286,6 +312,9 @@ class FlightLoop:
     Args:
       controller: a name in the registry `controllers.CONTROLLERS`; design:
         what its design function made of the vehicle (`LQRDesign`, `PIDGains`).
+        None (and design None): a controller outside the loop, whose rotor
+        thrusts each step are written into `commands` and applied by
+        `apply_commands`.
       params: the vehicle's parameters; start (N, 3): where the vehicles
         hover; adr (N, 3): each vehicle's qpos address, qvel address and root
         body id; dt: the physics step; period, max_speed, max_acceleration:
@@ -310,8 +339,8 @@ class FlightLoop:
         runaway_speed: float,
         runaway_distance: float,
     ):
-        entry = CONTROLLERS.lookup(controller)
-        self.controller = entry.code
+        entry = None if controller is None else CONTROLLERS.lookup(controller)
+        self.controller = USER if entry is None else entry.code
         self.adr = np.ascontiguousarray(adr, dtype=np.int64)
         st = np.zeros(len(start), STATE)
         for name in ("ref_p", "p0", "p1"):
@@ -324,13 +353,15 @@ class FlightLoop:
         self.scalars = np.zeros(1, SCALARS)
         self.scalars["first"] = 1.0
         self.measured = np.zeros((len(start), 6))
+        self.commands = np.zeros((len(start), 4))  # N, an outside controller's (USER)
         self.constants = np.zeros(1, CONSTANTS)
         c = self.constants[0]
         gains = ReferenceGains.for_bandwidth(2.0 / period)  # ReferenceGenerator's default
         reference.fill_constants(c, gains, period, dt, max_speed, max_acceleration)
         mixer.fill_constants(c, params.allocation)
         rotors.fill_constants(c, params, dt)
-        entry.load().fill_constants(c, design, dt)
+        if entry is not None:
+            entry.load().fill_constants(c, design, dt)
         c["dt"] = dt
         c["far_sq"] = far**2
         c["runaway_speed_sq"] = runaway_speed**2
@@ -381,12 +412,21 @@ class FlightLoop:
         # Compile (first use on this machine) or load the cached code now, in
         # the set-up, not in the first step of the loop.
         step(self._bound, False, False, False, False, self.controller)
+        if self.controller == USER:  # and `apply_commands`, on no vehicle
+            nobody = self._bound._replace(state=self.state[:0], scalars=self.scalars.copy())
+            apply_commands(nobody, self.commands[:0])
 
     def step(self, *, score: bool, control: bool, measured: bool, check: bool) -> tuple[int, int]:
         """The compiled `step` on the bound arrays (see there): score the step
         just taken, compute the next step's commands, from the `measured` state
         (else the true one), checking for a failed vehicle."""
+        if control and self.controller == USER:
+            raise ValueError("an outside controller's commands go through apply_commands")
         return step(self._bound, score, control, measured, check, self.controller)
+
+    def apply_commands(self) -> None:
+        """The compiled `apply_commands` on the bound arrays, with `commands`."""
+        apply_commands(self._bound, self.commands)
 
     def bind_mujoco(self, model, data, contacts: np.ndarray, bodies: np.ndarray) -> bool:
         """Let `fly` step MuJoCo itself: the compiled model and data, the view of

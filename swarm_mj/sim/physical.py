@@ -17,6 +17,7 @@ import numpy as np
 
 from controllers import CONTROLLERS
 from controllers.estimator import ACCEL_NOISE, KalmanFilter
+from controllers.interface import References, SwarmController, VehicleState
 from controllers.mixer import mix
 from controllers.reference import acceleration_limit
 from controllers.vehicle import VehicleError, vehicle_params
@@ -30,6 +31,7 @@ from swarm_mj.sim.faults import Sensor, Wind
 from swarm_mj.sim.kernels import FLIPPED, OK, UNSTABLE, FlightLoop
 from swarm_mj.sim.record import IterationRecord
 from swarm_mj.sim.streams import STREAM_LEADER, STREAM_LINKS, STREAM_NOISE, STREAM_WIND
+from swarm_mj.sim.user_controller import UserControl, UserController, is_user_controller
 
 # Speed bound (m/s) for physical runs whose scenario sets none: the paper's
 # unbounded jumps cannot be flown; 1.5 m/s is above the tracking paths' peak speed (1.3).
@@ -83,12 +85,13 @@ def check_vehicle(scenario: Scenario) -> None:
             )
 
 
-def run_physical(
-    scenario: Scenario, controller: str, x0: np.ndarray, streams, progress=None
-) -> tuple:
+def run_physical(scenario: Scenario, controller, x0: np.ndarray, streams, progress=None) -> tuple:
     """Fly the scenario; returns (trajectory, planner, status, contacts, extra metrics).
 
-    `streams`: the run's random generators (`swarm_mj.sim.streams.random_streams`).
+    `controller`: a built-in's name (`controllers.CONTROLLERS`), or a user's
+    controller (controllers/interface.py): `package.module:ClassName`, a class
+    or an instance. `streams`: the run's random generators
+    (`swarm_mj.sim.streams.random_streams`).
     """
     flight = _Flight(scenario, controller, x0, streams)
     flight.fly(progress)
@@ -104,7 +107,9 @@ def _design(controller: str, vehicle, params):
     return CONTROLLERS[controller].design(vehicle)
 
 
-def _new_loop(scenario: Scenario, controller: str, design, params, start, adr, dt) -> FlightLoop:
+def _new_loop(
+    scenario: Scenario, controller: str | None, design, params, start, adr, dt
+) -> FlightLoop:
     return FlightLoop(
         controller,
         design,
@@ -147,13 +152,16 @@ class _Flight:
     """One physical run: the scene, the flight loop, the sensing, the planner and
     what is recorded and scored, flown iteration by iteration (`fly`)."""
 
-    def __init__(self, scenario: Scenario, controller: str, x0: np.ndarray, streams):
+    def __init__(self, scenario: Scenario, controller, x0: np.ndarray, streams):
         import time
 
         t_setup = time.perf_counter()
-        if controller not in CONTROLLERS:
+        # A user's controller (None: a built-in law, compiled into the loop).
+        self.user = UserController.of(controller) if is_user_controller(controller) else None
+        if self.user is None and controller not in CONTROLLERS:
             raise ScenarioError(CONTROLLERS.unknown(controller))
-        self.scenario, self.controller = scenario, controller
+        self.scenario = scenario
+        self.controller = controller if self.user is None else self.user.name
         self._build_scene(x0)
         self._build_loop()
         self._build_sensing(streams)
@@ -222,14 +230,26 @@ class _Flight:
         return self.data.qvel[self.vel_idx]
 
     def _build_loop(self) -> None:
-        """The controller's design and the compiled flight loop, with weak motors."""
+        """The controller's design (or the user's controller) and the compiled
+        flight loop, with weak motors."""
         params = vehicle_params(self.vehicle)
-        design = _design(self.controller, self.vehicle, params)
         scene = self.scene
         adr = np.column_stack([scene.qpos_adr, scene.qvel_adr, scene.body_ids])
-        self.loop = _new_loop(
-            self.scenario, self.controller, design, params, self.position, adr, self.dt
-        )
+        if self.user is None:
+            design = _design(self.controller, self.vehicle, params)
+            self.loop = _new_loop(
+                self.scenario, self.controller, design, params, self.position, adr, self.dt
+            )
+        else:  # the loop without a law; the user's thrusts reach it each step
+            self.loop = _new_loop(self.scenario, None, None, params, self.position, adr, self.dt)
+            self.user_control = UserControl(
+                self.user,
+                params,
+                self.n,
+                self.dt,
+                scene.qpos_adr[:, None] + np.arange(3, 7),
+                scene.qvel_adr[:, None] + np.arange(3, 6),
+            )
         for d in self.scenario.faults.motor_degradation:
             self.loop.efficiency[d.agent, d.motor] = d.factor
 
@@ -261,10 +281,13 @@ class _Flight:
     def _choose_period(self):
         """How a planner period is flown; the one place that decides.
 
-        Faulty sensing runs per physics step in Python (the sensor model and the
-        filter are numpy); otherwise whole periods run compiled where MuJoCo's C
-        step can be reached."""
-        if not self.sensing and _bind_mujoco(self.loop, self.model, self.data, self.scene):
+        Faulty sensing and a user's controller run per physics step in Python
+        (the sensor model and the filter are numpy, the controller is the
+        user's); otherwise whole periods run compiled where MuJoCo's C step can
+        be reached."""
+        if self.user is not None or self.sensing:
+            return self._fly_period_stepped
+        if _bind_mujoco(self.loop, self.model, self.data, self.scene):
             return self._fly_period_compiled
         return self._fly_period_stepped
 
@@ -320,7 +343,17 @@ class _Flight:
         loop.new_waypoint(out.positions)
         if self.sensing:
             loop.measured[:, :3], loop.measured[:, 3:] = position, velocity
-        _loop_step(loop, score=False, control=True, measured=self.sensing, check=False)
+        if self.user is None:
+            _loop_step(loop, score=False, control=True, measured=self.sensing, check=False)
+        else:
+            self._user_command(k, position, velocity)
+
+    def _user_command(self, k: int, position, velocity) -> None:
+        """The user's controller's thrusts for the next physics step, applied by
+        the compiled loop (rotor wrench and lag, as for the built-ins)."""
+        loop = self.loop
+        loop.commands[:] = self.user_control.commands(k, self.data, position, velocity, loop)
+        loop.apply_commands()
 
     def _fly_period_compiled(self, k: int) -> None:
         """The period in compiled code, MuJoCo's step included; back here only
@@ -350,6 +383,7 @@ class _Flight:
 
         model, data, loop, wind = self.model, self.data, self.loop, self.wind
         body_ids, sensing, last = self.scene.body_ids, self.sensing, self.steps - 1
+        user = self.user is not None
         mj_step = mujoco.mj_step  # looked up once: called every step
         for s in range(self.steps):
             if not wind.calm:
@@ -360,8 +394,14 @@ class _Flight:
             if sensing and control:
                 loop.measured[:, :3], loop.measured[:, 3:] = self.measure()
             code, agent = _loop_step(
-                loop, score=True, control=control, measured=sensing, check=self.healthy
-            )
+                loop, score=True, control=control and not user, measured=sensing,
+                check=self.healthy,
+            )  # fmt: skip
+            if user and control and code != UNSTABLE:  # scored: the references are this step's
+                if sensing:
+                    self._user_command(k, loop.measured[:, :3], loop.measured[:, 3:])
+                else:
+                    self._user_command(k, self.position, self.velocity)
             if self._after_step(k, k * self.steps + s + 1, code, agent):
                 break
 
@@ -465,21 +505,33 @@ class _Flight:
         return extra
 
 
-def make_controller(name: str, model, n: int, dt: float):
+def make_controller(name: str, model, n: int, dt: float) -> SwarmController:
     """The named controller (a name in `controllers.CONTROLLERS`) for N
-    vehicles, designed on the single-vehicle `model`: a callable (position,
-    quat, rot, velocity, rate, rotor thrust, p_ref, v_ref, a_ref) -> rotor
-    thrust commands (N, 4), through the mixer (when rotors saturate, thrust and
-    roll/pitch come first); the same compiled law the physical loop runs.
-    `.params` is the vehicle's."""
+    vehicles, designed on the single-vehicle `model`, through the public
+    interface (controllers/interface.py): `compute(state, references)` gives
+    the rotor thrust commands (N, 4), through the mixer (when rotors saturate,
+    thrust and roll/pitch come first); the same compiled law the physical loop
+    runs. Also callable as (position, quat, rot, velocity, rate, rotor thrust,
+    p_ref, v_ref, a_ref). `.vehicle` (and `.params`) is the vehicle's."""
     return _Control(CONTROLLERS.lookup(name), model, n, dt)
 
 
-class _Control:
+class _Control(SwarmController):
+    """A built-in law's numpy form as a `SwarmController` (its design needs the
+    MuJoCo model, e.g. the LQR's linearisation, hence `make_controller`)."""
+
     def __init__(self, entry, model, n: int, dt: float):
+        super().__init__(vehicle_params(model), n, dt)
         self.design = entry.design(model)
-        self.params = vehicle_params(model)
+        self.params = self.vehicle
         self.law = entry.load().Law(self.design, n, dt)
+
+    def compute(self, state: VehicleState, references: References) -> np.ndarray:
+        return self(
+            state.positions, state.quaternions, state.rotations, state.velocities,
+            state.body_rates, state.rotor_thrusts, references.positions,
+            references.velocities, references.accelerations,
+        )  # fmt: skip
 
     def __call__(self, position, quat, rot, velocity, rate, thrust, p_ref, v_ref, a_ref):
         wrench = self.law.wrench(position, quat, rot, velocity, rate, thrust, p_ref, v_ref, a_ref)

@@ -135,15 +135,18 @@ def simulate(
     *,
     seed: int | None = None,
     overrides: dict[str, Any] | list[str] | None = None,
-    controller: str = "lqr",
+    controller: Any = "lqr",
     progress: bool = False,
 ) -> Result:
     """Run a scenario and return its `Result`.
 
     `scenario` is a `Scenario`, a built-in name or a TOML path; `overrides` are
     dotted keys applied when loading by name or path; `seed` replaces the
-    scenario's seed; `controller` flies the physical model; `progress` shows a
-    progress bar on a terminal.
+    scenario's seed; `controller` flies the physical model: a built-in's name
+    (`controllers.CONTROLLERS`) or a user's controller
+    (`controllers.interface.SwarmController`): `"package.module:ClassName"`, the
+    class, or an instance built for this run's N and physics step; `progress`
+    shows a progress bar on a terminal.
     """
     t_setup = time.perf_counter()
     if not isinstance(scenario, Scenario):
