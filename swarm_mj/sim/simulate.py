@@ -127,7 +127,7 @@ def simulate(
     *,
     seed: int | None = None,
     overrides: dict[str, Any] | list[str] | None = None,
-    controller: str = "lqr",
+    controller: Any = "lqr",
     progress: bool = False,
     planner: type | object | None = None,
 ) -> Result:
@@ -135,11 +135,14 @@ def simulate(
 
     `scenario` is a `Scenario`, a built-in name or a TOML path; `overrides` are
     dotted keys applied when loading by name or path; `seed` replaces the
-    scenario's seed; `controller` flies the physical model; `progress` shows a
-    progress bar on a terminal. `planner`: the planning method instead of the
-    scenario's `planner.method`: a class (built as the scenario's would be,
-    with its `[planner.params]`) or a ready instance (its state carries over
-    if it is used twice); the scenario then names it `module:ClassName`.
+    scenario's seed; `controller` flies the physical model: a built-in's name
+    (`controllers.CONTROLLERS`) or a user's controller
+    (`controllers.interface.SwarmController`): `"package.module:ClassName"`, the
+    class, or an instance built for this run's N and physics step; `progress`
+    shows a progress bar on a terminal. `planner`: the planning method instead
+    of the scenario's `planner.method`: a class (built as the scenario's would
+    be, with its `[planner.params]`) or a ready instance (its state carries
+    over if it is used twice); the scenario then names it `module:ClassName`.
     """
     t_setup = time.perf_counter()
     if not isinstance(scenario, Scenario):
