@@ -19,9 +19,9 @@ from controllers.interface import References, SwarmController, VehicleState
 from controllers.vehicle import load_vehicle, vehicle_params
 from swarm_mj.common.errors import UserClassError
 from swarm_mj.common.paths import vehicle_path
+from swarm_mj.common.userclass import import_class
 from swarm_mj.sim.physical import make_controller
 from swarm_mj.sim.rotors import quat_to_mat
-from swarm_mj.sim.user_controller import import_class
 
 MODULE = "user_controllers_under_test"
 # A short run of the built-in formation (10 planner periods, 500 physics steps).
@@ -84,6 +84,14 @@ class RaisesLater(Hover):
         return super().compute(state, references)
 
 
+class NaNLater(Hover):
+    def compute(self, state, references):
+        thrust = super().compute(state, references)
+        if state.time > 0.25:  # in iteration 2
+            thrust[1, 0] = float("nan")
+        return thrust
+
+
 class RaisesAtOnce(Hover):
     def compute(self, state, references):
         return 1 / 0
@@ -124,7 +132,7 @@ def test_by_name_on_the_command_line_and_as_class_or_instance_the_same_run(here)
     assert proc.returncode == 0, proc.stderr
     by_name = json.loads(proc.stdout)
     assert by_name["controller"] == f"{MODULE}:WrappedLQR"
-    cls = import_class(f"{MODULE}:WrappedLQR")
+    cls = import_class(f"{MODULE}:WrappedLQR", "controller")
     by_class = swarm_mj.simulate("formation-square", "physical", overrides=SHORT, controller=cls)
     instance = cls(load_vehicle(vehicle_path("crazyflie")), 4, 0.002)
     by_instance = swarm_mj.simulate(
@@ -140,7 +148,7 @@ def test_the_built_in_lqr_as_a_user_controller_flies_as_the_compiled_one(here):
     and the rotors are the same functions: the per-step path differs only in
     who calls them, so the runs agree to rounding (1e-12 relative; in
     practice bit for bit)."""
-    cls = import_class(f"{MODULE}:WrappedLQR")
+    cls = import_class(f"{MODULE}:WrappedLQR", "controller")
     user = swarm_mj.simulate("formation-square", "physical", overrides=SHORT, controller=cls)
     built_in = swarm_mj.simulate("formation-square", "physical", overrides=SHORT)
     _same_run(user.metrics, built_in.metrics)
@@ -170,7 +178,7 @@ def test_at_equilibrium_the_interface_asks_for_m_g_and_no_torque(vehicle, contro
     n, dt = 5, model.opt.timestep
     if controller == "example":
         monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "examples"))
-        law = import_class("pd_attitude:PDAttitude")(params, n, dt)
+        law = import_class("pd_attitude:PDAttitude", "controller")(params, n, dt)
     else:
         law = make_controller(controller, model, n, dt)
     assert isinstance(law, SwarmController)
@@ -193,9 +201,9 @@ def _refused(name: str, **overrides) -> str:
 
 
 REFUSALS = {
-    "nosuchmodule:Thing": "cannot import nosuchmodule: ModuleNotFoundError",
-    f"{MODULE}:Missing": f"module {MODULE} has no 'Missing'",
-    f"{MODULE}:not_a_class": "is a int, not a class",
+    "nosuchmodule:Thing": "no module named 'nosuchmodule' in the working folder",
+    f"{MODULE}:Missing": f"module '{MODULE}' has no attribute 'Missing'",
+    f"{MODULE}:not_a_class": r"not a class \(int\)",
     f"{MODULE}:BadInit": r"ClassName\(vehicle, n, dt\) raised ValueError: no gains for this",
     f"{MODULE}:WrongShape": r"shape \(4, 3\), expected \(N, R\) = \(4, 4\)",
     f"{MODULE}:NotFinite": r"nan N for vehicle 1 rotor 2 \(",
@@ -217,7 +225,7 @@ def test_the_command_line_refuses_it_with_exit_2_and_no_traceback(folder, name):
                "--set", "iterations=2", cwd=folder)  # fmt: skip
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
-    assert proc.stderr.startswith("swarm-mj: error: controller " + name)
+    assert proc.stderr.startswith("swarm-mj: error: ") and name in proc.stderr
 
 
 def test_a_name_that_is_neither_built_in_nor_module_class_keeps_the_choices_error():
@@ -244,6 +252,15 @@ def test_a_controller_that_raises_mid_run_ends_it_with_status_error(here):
     assert "Traceback" not in proc.stderr
     status = next(line for line in proc.stdout.splitlines() if line.split()[0] == "status")
     assert "error" in status and "iteration 2" in status and "lost track" in status
+
+
+def test_a_controller_whose_thrusts_go_bad_mid_run_ends_it_with_status_error(here):
+    """NaN in iteration 2: the same as raising; refused only at the first step."""
+    name = f"{MODULE}:NaNLater"
+    m = swarm_mj.simulate("formation-square", "physical", overrides=SHORT, controller=name).metrics
+    assert m["status"] == "error" and m["iteration"] == 2 and m["iterations_completed"] == 2
+    assert m["error"].startswith(f"controller {name}: ValueError: compute at t = ")
+    assert "nan N for vehicle 1 rotor 0" in m["error"]
 
 
 def test_a_controller_that_raises_at_once_is_refused(here):

@@ -3,18 +3,17 @@
 per physics step, its rotor thrusts checked before the compiled loop applies
 them (swarm_mj/sim/kernels.py `apply_commands`).
 
-Whatever cannot be used is refused in one line naming the class
+A class that cannot be used is refused in one line naming it
 (`UserClassError`, exit 2): a name that does not import, a constructor that
-raises, thrusts of the wrong shape, not finite or out of the rotors' range. A
-`compute` that raises is the user's code failing mid-run (`UserCodeError`):
-the run ends with status `error` and keeps what it completed.
+raises. A `compute` that raises, or returns thrusts of the wrong shape, not
+finite or out of the rotors' range, is the user's code failing
+(`UserCodeError`): the run ends with status `error` and keeps what it
+completed; at the first step there is nothing to keep, and `simulate`
+refuses the class in one line (exit 2), as for planners.
 """
 
 from __future__ import annotations
 
-import importlib
-import os
-import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +22,7 @@ from controllers import CONTROLLERS
 from controllers.interface import References, SwarmController, VehicleState
 from controllers.vehicle import VehicleParams
 from swarm_mj.common.errors import UserClassError, UserCodeError
+from swarm_mj.common.userclass import class_name, import_class
 from swarm_mj.sim.rotors import quat_to_mat
 
 # N: a command this far outside the thrust range is still taken as in it (and
@@ -41,38 +41,6 @@ def is_user_controller(controller) -> bool:
     return not isinstance(controller, str) or ":" in controller
 
 
-def import_class(spec: str, role: str = "controller") -> type:
-    """The class `package.module:ClassName` names, imported from the working
-    folder (as `python -m` finds modules) or the environment."""
-    module_name, _, attribute = spec.partition(":")
-    if not module_name or not attribute:
-        raise UserClassError(f"{role}: {spec!r} is not package.module:ClassName")
-    added = os.getcwd() not in sys.path and "" not in sys.path
-    if added:
-        sys.path.insert(0, os.getcwd())
-    try:
-        module = importlib.import_module(module_name)
-    except Exception as exc:  # noqa: BLE001 - the user's module, whatever it raises
-        raise UserClassError(
-            f"{role} {spec}: cannot import {module_name}: {_one_line(exc)}"
-        ) from exc
-    finally:
-        if added and os.getcwd() in sys.path:
-            sys.path.remove(os.getcwd())
-    found = module
-    for part in attribute.split("."):
-        if not hasattr(found, part):
-            raise UserClassError(f"{role} {spec}: module {module_name} has no {attribute!r}")
-        found = getattr(found, part)
-    if not isinstance(found, type):
-        raise UserClassError(f"{role} {spec}: is a {type(found).__name__}, not a class")
-    return found
-
-
-def class_name(cls: type) -> str:
-    return f"{cls.__module__}:{cls.__qualname__}"
-
-
 @dataclass(frozen=True)
 class UserController:
     """A user's controller as named: its class, or a ready instance."""
@@ -88,7 +56,7 @@ class UserController:
         if isinstance(controller, str):
             if controller in CONTROLLERS or ":" not in controller:
                 raise ValueError(f"{controller!r} names no user controller")
-            found, instance, name = import_class(controller), None, controller
+            found, instance, name = import_class(controller, "controller"), None, controller
         elif isinstance(controller, type):
             found, instance, name = controller, None, class_name(controller)
         else:
@@ -167,32 +135,31 @@ class UserControl:
             yaw=np.zeros(len(st)),
         )
         try:
-            out = self.controller.compute(state, references)
+            return self.check(self.controller.compute(state, references), state.time)
         except Exception as exc:  # noqa: BLE001 - the user's code, whatever it raises
             raise UserCodeError("controller", self.name, k, exc) from exc
-        return self.check(out, state.time)
 
     def check(self, out, time: float) -> np.ndarray:
-        """`out` as rotor thrusts (N, R), or UserClassError naming what is wrong."""
-        where = f"controller {self.name}: compute at t = {time:.6g} s returned"
+        """`out` as rotor thrusts (N, R), or ValueError naming what is wrong."""
+        where = f"compute at t = {time:.6g} s returned"  # UserCodeError names the class
         try:
             thrust = np.asarray(out, dtype=float)
         except (TypeError, ValueError):
-            raise UserClassError(
+            raise ValueError(
                 f"{where} {type(out).__name__}, not rotor thrusts (N, R) = {self.shape}"
             ) from None
         if thrust.shape != self.shape:
-            raise UserClassError(
+            raise ValueError(
                 f"{where} shape {thrust.shape}, expected (N, R) = {self.shape} rotor thrusts"
             )
         bad = ~np.isfinite(thrust)
         if bad.any():
             i, r = np.argwhere(bad)[0]
-            raise UserClassError(f"{where} {thrust[i, r]} N for {self._rotor(i, r)}")
+            raise ValueError(f"{where} {thrust[i, r]} N for {self._rotor(i, r)}")
         low, high = thrust < self.lo - THRUST_TOLERANCE, thrust > self.hi + THRUST_TOLERANCE
         if low.any() or high.any():
             i, r = np.argwhere(low | high)[0]
-            raise UserClassError(
+            raise ValueError(
                 f"{where} {thrust[i, r]:.6g} N for {self._rotor(i, r)}, outside its range "
                 f"[{self.lo[r]:g}, {self.hi[r]:g}] N"
             )
