@@ -10,6 +10,7 @@ from pathlib import Path
 import imageio.v2 as imageio
 import pytest
 
+from controllers import CONTROLLERS
 from swarm_mj.studies.experiments import EXPERIMENTS, PAPER_SCENARIOS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -161,7 +162,9 @@ def test_demo_writes_an_index_that_links_every_file(tmp_path):
     root = tmp_path / "r"
     index = (root / "README.md").read_text()
     for scenario in PAPER_SCENARIOS:
-        assert index.count(f"[{scenario}]({s_folder(scenario)}/{scenario}/report.md)") == 2
+        # one row of the deviation table per controller
+        link = f"[{scenario}]({s_folder(scenario)}/{scenario}/report.md)"
+        assert index.count(link) == len(CONTROLLERS)
     links = [part.split(")", 1)[0] for part in index.split("](")[1:]]
     assert links, "no links"
     for link in links:
