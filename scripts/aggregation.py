@@ -1,6 +1,6 @@
 """Aggregation under a time-varying topology (paper eq 3-4).
 
-Runs aggregation in the ideal model and the physical model (LQR and PID) on the
+Runs aggregation in the ideal model and the physical model (each controller) on the
 same seed, and writes under --out (default results/aggregation) a report, figures,
 metrics, trajectories and videos per scenario, and an index (README.md):
 

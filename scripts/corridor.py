@@ -1,6 +1,6 @@
 """Social foraging through a narrow corridor (paper Fig. 4).
 
-Runs corridor in the ideal model and the physical model (LQR and PID) on the
+Runs corridor in the ideal model and the physical model (each controller) on the
 same seed, and writes under --out (default results/corridor) a report, figures,
 metrics, trajectories and videos per scenario, and an index (README.md):
 

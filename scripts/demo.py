@@ -30,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import convergence_study  # noqa: E402
 
 import swarm_mj  # noqa: E402
+from controllers import CONTROLLERS  # noqa: E402
 from swarm_mj.common.files import staged_folder  # noqa: E402
 from swarm_mj.outputs.plots import plot_error_spread, plot_formation_error, plot_trajectories  # noqa: E402
 from swarm_mj.outputs.render import VideoOptions  # noqa: E402
@@ -223,7 +224,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def build_results(build: Path, args, argv, start: float) -> float:
     """Everything into `build`; returns the seconds it took."""
-    print("paper experiments, ideal and physical (LQR, PID):", flush=True)
+    names = ", ".join(CONTROLLERS)
+    print(f"paper experiments, ideal and physical ({names}):", flush=True)
     experiment_links, deviations = run_paper_experiments(build, args)
     t_experiments = time.perf_counter() - start
     print("ideal model, both formation methods:", flush=True)

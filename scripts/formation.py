@@ -1,7 +1,7 @@
 """Aggregation and formation control: square, triangle, snake (paper Fig. 1-2).
 
 Runs formation-square, formation-triangle and formation-snake in the ideal
-model and the physical model (LQR and PID) on the same seed, and writes under
+model and the physical model (each controller) on the same seed, and writes under
 --out (default results/formation) a report, figures,
 metrics, trajectories and videos per scenario, and an index (README.md):
 

@@ -1,7 +1,7 @@
 """Swarm tracking along linear, sawtooth and sinusoidal paths (paper Fig. 3).
 
 Runs tracking-linear, tracking-sawtooth and tracking-sinusoidal in the ideal
-model and the physical model (LQR and PID) on the same seed, and writes under
+model and the physical model (each controller) on the same seed, and writes under
 --out (default results/tracking) a report, figures,
 metrics, trajectories and videos per scenario, and an index (README.md):
 
