@@ -10,6 +10,16 @@ here as waypoints: v(k+1) = v(k) + u dt, x(k+1) = x(k) + v(k+1) dt, with
 steps to the mission's target (`obs.leader_target`), and it is the gamma-agent
 the others follow.
 
+Three departures from the paper, each where the corridor's gap needs one
+(without them seeds 4, 9, 14 and 17 of 0-29 stayed at the wall in the ideal
+model; with them all 30 pass, as do 0-11 in the physical model):
+- a follower that cannot see the leader past the walls follows its path
+  instead (`gamma_agents`);
+- the lattice's push apart goes to the agent behind on that path (the right of
+  way, `alpha`): the paper's reciprocal push let two followers side by side at
+  the gap's mouth hold each other against the walls for good;
+- the path survives a change of leader (cut where the new leader joins it).
+
 Fly it through the built-in corridor in the physical model, from this folder:
 
     swarm-mj run corridor --model physical --set planner.method=flocking:OlfatiSaber
@@ -51,6 +61,12 @@ def sigma_1(z: np.ndarray) -> np.ndarray:
 def sigma_1_vec(z: np.ndarray) -> np.ndarray:
     """sigma_1 of a vector, z / sqrt(1 + ||z||^2) (the gamma term of eq 59)."""
     return z / np.sqrt(1.0 + np.sum(z * z, axis=-1, keepdims=True))
+
+
+# Right of way (OlfatiSaber.alpha): the agent behind takes this many times its
+# share of a pair's push apart, the agent ahead none. 2: the pair's relative
+# acceleration, and so how fast it separates, is the paper's reciprocal term's.
+YIELD = 2.0
 
 
 class OlfatiSaber(SwarmPlanner):
@@ -96,6 +112,7 @@ class OlfatiSaber(SwarmPlanner):
         if p["a"] > p["b"] or p["h_alpha"] >= 1 or p["h_beta"] >= 1:
             raise ValueError("need 0 < a <= b and h_alpha, h_beta < 1")
         self.p = p
+        self.safety = sw.safety_distance  # m, the clearance a way in sight keeps
         eps = p["eps"]
         # Distances in sigma-norm (eq 8): d_alpha, r_alpha, d_beta, r_beta.
         self.d_a = float(sigma_norm(np.array(p["d"]), eps))
@@ -103,8 +120,9 @@ class OlfatiSaber(SwarmPlanner):
         self.d_b = float(sigma_norm(np.array(p["d_beta"]), eps))
         self.r_b = float(sigma_norm(np.array(p["kappa"] * p["d_beta"]), eps))
         self.c2 = {k: 2.0 * np.sqrt(p[f"c1_{k}"]) for k in ("alpha", "beta", "gamma")}
-        self.trail: list[np.ndarray] = []  # the leader's positions since it took the lead
+        self.trail: list[np.ndarray] = []  # the leaders' path (see gamma_agents)
         self.trail_leader = -1
+        self.rank = np.arange(len(initial_positions))  # the order of right of way (gamma_agents)
 
     # ------------------------------------------------------------ the terms
 
@@ -128,12 +146,28 @@ class OlfatiSaber(SwarmPlanner):
         if not i.size:
             return u
         s = sigma_norm(zij, eps)
-        grad = self.phi_alpha(s)[:, None] * sigma_grad(zij, eps)  # along n_ij (eq 23)
+        phi = self.phi_alpha(s)
+        grad = phi[:, None] * sigma_grad(zij, eps)  # along n_ij (eq 23)
         a_ij = bump(s / self.r_a, self.p["h_alpha"])[:, None]  # adjacency, eq 11
         cons = a_ij * (v[j] - v[i])
-        f = self.p["c1_alpha"] * grad + self.c2["alpha"] * cons
-        np.add.at(u, i, f)  # the pair's term acts on both agents, oppositely
-        np.add.at(u, j, -f)
+        # Right of way: where a pair is closer than d (phi_alpha < 0), the
+        # lattice's push apart goes to whichever agent is behind on the
+        # leader's path (`self.rank`), twice over, so the pair separates as
+        # fast as under the paper's reciprocal term, and the agent ahead keeps
+        # its way. The reciprocal term alone lets two followers side by side
+        # at the gap's mouth, pulled to the same point, push each other
+        # against the walls for good (a symmetric deadlock; the reciprocal
+        # avoidance of van den Berg et al., ISRR 2009, has the same failure,
+        # which a priority order removes: Erdmann and Lozano-Perez,
+        # Algorithmica 2, 1987). Cohesion (phi_alpha > 0) stays reciprocal.
+        push = self.p["c1_alpha"] * grad
+        repel = phi < 0.0
+        i_behind = (self.rank[i] > self.rank[j])[:, None]
+        own_i = np.where(repel[:, None], YIELD * push * i_behind, push)
+        own_j = np.where(repel[:, None], YIELD * push * ~i_behind, push)
+        cons = self.c2["alpha"] * cons
+        np.add.at(u, i, own_i + cons)  # the pair's terms act on both agents, oppositely
+        np.add.at(u, j, -(own_j + cons))
         return u
 
     def beta(self, q: np.ndarray, v: np.ndarray, obs: Observation) -> np.ndarray:
@@ -164,7 +198,7 @@ class OlfatiSaber(SwarmPlanner):
 
     def step(self, obs: Observation) -> np.ndarray:
         q, v, dt, lead = obs.positions, obs.velocities, obs.dt, obs.leader
-        q_r, p_r = self.gamma_agents(obs)
+        q_r, p_r = self.gamma_agents(obs)  # also ranks the agents along the path
         u = self.alpha(q, v, obs) + self.beta(q, v, obs) + self.gamma(q, v, q_r, p_r)
         v_next = v + u * dt
         if obs.max_step is not None:  # the speed bound, as a velocity
@@ -183,19 +217,52 @@ class OlfatiSaber(SwarmPlanner):
         potential). So each follower tracks a point that moves with the
         leader, one lattice spacing along the leader's path ahead of the
         path's point nearest to it (pure pursuit): it passes where the leader
-        passed. The path restarts when the lead changes hands."""
+        passed. When the lead changes hands the path is cut at its point
+        nearest to the new leader and goes on from there: restarted at the new
+        leader instead, it lost the way through the gap for the followers still
+        in front of it, which were then pulled at the wall again."""
         q, lead, dt = obs.positions, obs.leader, obs.dt
-        if lead != self.trail_leader:
-            self.trail, self.trail_leader = [q[lead].copy()], lead
-        else:
-            self.trail.append(q[lead].copy())
+        if lead != self.trail_leader and self.trail:
+            cut = np.argmin(np.linalg.norm(np.asarray(self.trail) - q[lead], axis=1))
+            del self.trail[cut + 1 :]
+        self.trail_leader = lead
+        self.trail.append(q[lead].copy())
         path = np.vstack([*self.trail, obs.leader_target])  # oldest first, to the target
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
         nearest = np.argmin(np.linalg.norm(q[:, None, :] - path[None], axis=2), axis=1)
+        progress = arc[nearest]
+        progress[lead] = np.inf  # the leader has the right of way over all
+        # Rank 0 first: by progress along the path, equal progress by index
+        # (a deterministic order however symmetric the positions).
+        order = np.lexsort((np.arange(len(q)), -progress))
+        self.rank = np.empty(len(q), dtype=int)
+        self.rank[order] = np.arange(len(q))
         ahead = np.minimum(arc[nearest] + self.p["d"], arc[-1])
         q_r = np.column_stack([np.interp(ahead, arc, path[:, i]) for i in range(3)])
+        # A follower that sees the leader (its straight way to the leader's
+        # next point clears the known obstacles) takes the leader itself, the
+        # paper's gamma-agent: the path is for finding the way round walls,
+        # and along a straight path it would string the flock out in a line.
+        sees = self._clear_way(q, obs.leader_target, obs.obstacles)
+        q_r[sees] = obs.leader_target
         p_r = np.broadcast_to((obs.leader_target - q[lead]) / dt, q.shape)
         return q_r, p_r
+
+    def _clear_way(self, q: np.ndarray, target: np.ndarray, obstacles) -> np.ndarray:
+        """(N,) bool: the segments from q (N, 3) to `target` (3,) stay clear
+        of every known obstacle. Checked at points at most a safety distance
+        apart, each required a safety distance clear: every point of the
+        segment is then within half of that of a checked one, so at least
+        half a safety distance clear."""
+        if not obstacles.count:
+            return np.ones(len(q), dtype=bool)
+        longest = float(np.linalg.norm(target - q, axis=1).max())
+        count = int(np.ceil(longest / self.safety)) + 1
+        t = np.linspace(0.0, 1.0, count)[None, :, None]
+        points = (q[:, None, :] + t * (target - q)[:, None, :]).reshape(-1, 3)
+        _, dist = nearest_points(points, obstacles)  # (N * count, M)
+        clear = dist.min(axis=1).reshape(len(q), count).min(axis=1)
+        return clear > self.safety
 
 
 def main() -> dict:
