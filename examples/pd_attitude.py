@@ -18,11 +18,22 @@ controller, through swarm-mj's public controller interface
    from); without it the attitude would trail its target by kW / kR (0.2 s on
    the Crazyflie), too slow for the position loop above it. The desired
    angular acceleration is left out (a second difference).
-4. Its own allocation: rotor thrusts from VehicleParams.allocation's inverse,
-   clipped to the range, yaw given what headroom is left; and, since
-   the rotors follow their commands with the motor lag, the command leads the
-   present thrust (read from the state) so that the thrust follows a lag
-   LAG_SPEEDUP times shorter.
+4. Since the rotors follow their commands with the motor lag, the wrench
+   asked for leads the present rotors' wrench (read from the state) so that
+   it is reached with a lag `speedup` times shorter; then its own allocation:
+   rotor thrusts from VehicleParams.allocation's inverse, roll and pitch scaled
+   down together until a collective fits the range, the collective as close
+   as it fits, yaw given what headroom is left.
+
+What made it track worse than the built-ins (formation-square, seeds 0-2:
+4.2-7.5% of samples beyond 0.15 m on the Crazyflie, 2.8-5.0% on the 1 kg
+quad): the lead was applied rotor by rotor after clipping each rotor on its
+own, so a saturated rotor bent the torque's direction and lost the lead's
+speed-up unevenly; the speed-up was a fixed 2 where the Crazyflie's slow
+motors (72 ms) and ample authority allow twice that; and the authority
+bound ignored the lead, which asks for `speedup` times a torque step at
+first (at a speed-up of 3 the 1 kg quad then hit the ground). Now: 0.0-0.4%
+and 1.8-2.0% (docs/extending.md).
 
 Every gain comes from the vehicle it is given (mass, inertia, rotor geometry,
 thrust range, motor lag) and the physics step; nothing is tuned for one vehicle.
@@ -34,10 +45,13 @@ import numpy as np
 
 from controllers.interface import References, SwarmController, VehicleState
 
-# The command leads the present thrust so that the thrust reaches its target
-# with a lag this many times shorter than the motor's (the built-in PID's
-# choice: controllers/pid.py LAG_SPEEDUP). More asks for commands at the range's ends.
-LAG_SPEEDUP = 2.0
+# The wrench asked for leads the present one so that it is reached with a lag
+# `speedup` times shorter than the motor's. The speed-up is the one at which
+# the attitude loop's bandwidth (below) meets the rotors' angular authority,
+# within these bounds: 2, the built-in PID's choice (controllers/pid.py
+# LAG_SPEEDUP), and 4, beyond which the commands sit at the range's ends.
+# (Crazyflie: 4; the 1 kg quad, with a quarter of its authority: 2.05.)
+LAG_SPEEDUP = (2.0, 4.0)
 # A vehicle with no motor lag still waits a step for its commands (they apply
 # from the next physics step) and is sampled: the attitude loop is designed
 # as if the lag were this many physics steps (its bandwidth about 1/(12 dt)).
@@ -51,10 +65,11 @@ TILT_ERROR = 0.5
 # Cascade separation: the position loop's bandwidth is this fraction of the
 # attitude loop's, so that the attitude is fast enough to be seen as instant
 # (the usual factor 3-5 of cascaded multirotor control, e.g. Mahony, Kumar,
-# Corke, IEEE RAM 2012, sec. "Hierarchical control").
-POSITION_SEPARATION = 4.0
+# Corke, IEEE RAM 2012, sec. "Hierarchical control"). Seeds 0-2 of
+# formation-square, worst of both vehicles: 4: 2.4%, 5: 2.0%, 6: 2.4%, 7: 2.3%.
+POSITION_SEPARATION = 5.0
 # The position loop's pair of poles critically damped: no overshoot of its
-# own (formation-square, Crazyflie: 4.2% of samples beyond 0.15 m; at 0.9, 5.3%).
+# own (at 0.8, 4.0% of samples beyond 0.15 m against 2.9%, 1 kg quad, separation 6).
 POSITION_DAMPING = 1.0
 INTEGRAL_SLOWDOWN = 10.0  # the integral's pole at w_p / 10, as the built-ins (pid.py)
 INTEGRAL_ACCELERATION = 0.1  # the integral's share of the acceleration, at most (in g)
@@ -80,16 +95,26 @@ class PDAttitude(SwarmController):
         self.inertia = np.asarray(p.inertia, dtype=float)
         # The allocation's inverse: rotor thrusts per (thrust, tx, ty, tz),
         # column by column (pinv: any rotor count that spans the wrench).
-        self.inverse = np.linalg.pinv(p.allocation)
+        self.allocation = np.asarray(p.allocation, dtype=float)
+        self.inverse = np.linalg.pinv(self.allocation)
         self.lo, self.hi = p.thrust_min, p.thrust_max
 
         # Lag compensation: the thrust moves a fraction `blend` of the way to the
         # command each step (exact for the first-order lag, as MuJoCo's
         # filterexact); commanding present + (fast / blend) (target - present)
-        # makes it cover `fast`, the blend of a lag LAG_SPEEDUP times shorter.
+        # makes it cover `fast`, the blend of a lag `speedup` times shorter.
+        # The speed-up where the attitude bandwidth w = speedup / (tau (1 + 2 zeta))
+        # meets the authority's bound cbrt(alpha / (tau TILT_ERROR)) (below, with
+        # lead ~ speedup), within LAG_SPEEDUP.
         tau = float(np.max(p.motor_tau))
+        alpha = self._angular_authority(p)
+        z = ATTITUDE_DAMPING
+        self.speedup = 1.0
+        if tau > 0:
+            matched = tau * (1.0 + 2.0 * z) * np.cbrt(alpha[:2].min() / (tau * TILT_ERROR))
+            self.speedup = float(np.clip(matched, *LAG_SPEEDUP))
         self.blend = -np.expm1(-dt / tau) if tau > 0 else 1.0
-        effective = max(tau / LAG_SPEEDUP, STEPS_AS_LAG * dt)
+        effective = max(tau / self.speedup, STEPS_AS_LAG * dt) if tau > 0 else STEPS_AS_LAG * dt
         fast = -np.expm1(-dt / effective)
         self.lead = fast / self.blend if tau > 0 else 1.0
 
@@ -97,12 +122,13 @@ class PDAttitude(SwarmController):
         # tau' s^3 + s^2 + kW s + kR = 0 per unit inertia. Poles -w and
         # w (-zeta +- j sqrt(1 - zeta^2)): w = 1 / (tau' (1 + 2 zeta)),
         # kR = tau' w^3, kW = tau' w^2 (1 + 2 zeta).
-        z = ATTITUDE_DAMPING
         w = 1.0 / (effective * (1.0 + 2.0 * z))
         # Per axis, no more torque at TILT_ERROR than the rotors can give from
-        # hover (kR e <= alpha): lower gains stay stable (Routh: w < (1 + 2 zeta) / tau').
-        alpha = self._angular_authority(p)
-        w_axis = np.minimum(w, np.cbrt(alpha / (effective * TILT_ERROR)))
+        # hover, counting the lead, which first asks for `lead` times a step
+        # of torque (lead kR e <= alpha); lower gains stay stable (Routh:
+        # w < (1 + 2 zeta) / tau'). Without the lead counted, the 1 kg quad at
+        # a speed-up of 3 rang at full tilt and hit the ground.
+        w_axis = np.minimum(w, np.cbrt(alpha / (self.lead * effective * TILT_ERROR)))
         self.k_rot = effective * w_axis**3
         self.k_rate = effective * w_axis**2 * (1.0 + 2.0 * z)
 
@@ -117,13 +143,16 @@ class PDAttitude(SwarmController):
         self.last_desired = None  # (N, 3, 3): the last step's desired attitude
         self.integral_limit = INTEGRAL_ACCELERATION * self.g / self.ki
         # The desired rate fed forward, at most: a tilt of TILT_ERROR swept at
-        # the position loop's pace (rad/s). The desired attitude also jumps with
+        # the position loop's pace (rad/s). The desired attitude jumps with
         # the reference's jerk at each planner period's new segment (10 Hz),
         # far beyond the attitude loop: fed forward whole, those jumps saturated
-        # the rotors and sent vehicles into the ground in formation-square
-        # (unbounded: 33% of samples beyond 0.15 m on the Crazyflie, ground
-        # contact; none fed forward: 18%; bounded at 1-3 rad/s: 5-7%, with
-        # POSITION_DAMPING 0.9).
+        # the rotors and sent vehicles into the ground in formation-square (in
+        # this file's first version: unbounded, 33% of samples beyond 0.15 m on
+        # the Crazyflie and ground contact; none fed forward: 18%; bounded at
+        # 1-3 rad/s: 5-7%). Being the desired attitude's step difference, W_d
+        # also carries the feedback's derivative; the reference's jerk alone,
+        # as the built-in se3 feeds it forward, tracked worse here (seeds 0-2,
+        # both vehicles, speed-up 3, separation 6: 0.8-4.6% against 0.3-2.9%).
         self.rate_limit = wp * TILT_ERROR
 
         # Acceleration bounds from the thrust range: up to what all rotors give,
@@ -191,20 +220,38 @@ class PDAttitude(SwarmController):
         torque = (-self.k_rot * e_rot - self.k_rate * e_rate) @ self.inertia.T
         torque += np.cross(rate, momentum)
 
-        # 4. Allocation (thrust and roll/pitch clipped to the range; as much yaw
-        # as the headroom then leaves: the weakest, least urgent axis, as the
-        # built-in mixer, controllers/mixer.py), then the lead on the lag.
-        wrench = np.column_stack([thrust, torque[:, :2]])
-        base = np.clip(wrench @ self.inverse[:, :3].T, self.lo, self.hi)
-        yaw = np.outer(torque[:, 2], self.inverse[:, 3])
+        # 4. The lead on the lag, in the wrench (the rotors' present wrench
+        # from their thrusts), then the allocation.
+        want = np.column_stack([thrust, torque])
+        now = state.rotor_thrusts @ self.allocation.T
+        return self.allocate(now + self.lead * (want - now))
+
+    def allocate(self, wrench: np.ndarray) -> np.ndarray:
+        """Rotor thrusts (N, R) in range for wrenches (N, 4) (T, tx, ty, tz).
+        Roll and pitch first, scaled down together (keeping the torque's
+        direction) to the largest share for which some collective fits every
+        rotor; then the collective as close to the request as fits; then as
+        much yaw as the headroom leaves (the weakest, least urgent axis, as
+        the built-in mixer, controllers/mixer.py)."""
+        u = self.inverse[:, 0]  # (R,) rotor thrust per newton of collective (> 0)
+        d = wrench[:, 1:3] @ self.inverse[:, 1:3].T  # (N, R) roll/pitch part
+        lo, hi = self.lo, self.hi
+        # A collective c fits with roll/pitch share s iff for every pair of
+        # rotors r, q: (lo_r - s d_r) / u_r <= (hi_q - s d_q) / u_q, i.e.
+        # s (d_q / u_q - d_r / u_r) <= hi_q / u_q - lo_r / u_r.
+        slope = (d / u)[:, None, :] - (d / u)[:, :, None]  # [n, r, q]
+        room = (hi / u)[None, None, :] - (lo / u)[None, :, None]
+        bound = np.where(slope > 0, room / np.where(slope > 0, slope, 1.0), np.inf)
+        share = np.clip(bound.reshape(len(d), -1).min(axis=1), 0.0, 1.0)[:, None]
+        d = share * d
+        c_lo, c_hi = ((lo - d) / u).max(axis=1), ((hi - d) / u).min(axis=1)
+        base = np.clip(wrench[:, 0], c_lo, np.maximum(c_lo, c_hi))[:, None] * u + d
+        yaw = np.outer(wrench[:, 3], self.inverse[:, 3])
         safe = np.where(yaw == 0.0, 1.0, yaw)
-        room = np.where(
-            yaw > 0, (self.hi - base) / safe, np.where(yaw < 0, (self.lo - base) / safe, np.inf)
-        )
-        share = np.clip(room.min(axis=1, keepdims=True), 0.0, 1.0)
-        target = np.clip(base + share * yaw, self.lo, self.hi)
-        present = state.rotor_thrusts
-        return np.clip(present + self.lead * (target - present), self.lo, self.hi)
+        up, down = (hi - base) / safe, (lo - base) / safe
+        headroom = np.where(yaw > 0, up, np.where(yaw < 0, down, np.inf))
+        yaw_share = np.clip(headroom.min(axis=1, keepdims=True), 0.0, 1.0)
+        return np.clip(base + yaw_share * yaw, lo, hi)
 
 
 def _vee(skew: np.ndarray) -> np.ndarray:
