@@ -49,8 +49,9 @@ from controllers.interface import References, SwarmController, VehicleState
 # `speedup` times shorter than the motor's. The speed-up is the one at which
 # the attitude loop's bandwidth (below) meets the rotors' angular authority,
 # within these bounds: 2, the built-in PID's choice (controllers/pid.py
-# LAG_SPEEDUP), and 4, beyond which the commands sit at the range's ends.
-# (Crazyflie: 4; the 1 kg quad, with a quarter of its authority: 2.05.)
+# LAG_SPEEDUP), and 4, the most tried here (the Crazyflie on formation-square
+# seeds 0-2, position separation 6: at 4 no sample beyond 0.15 m, at 3
+# 0.3-1.6%). Crazyflie: 4; the 1 kg quad, with a quarter of its authority: 2.05.
 LAG_SPEEDUP = (2.0, 4.0)
 # A vehicle with no motor lag still waits a step for its commands (they apply
 # from the next physics step) and is sampled: the attitude loop is designed
