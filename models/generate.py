@@ -174,7 +174,7 @@ def vehicle_xml(spec: VehicleSpec) -> str:
         else:
             actuators.append(f'<motor name="rotor{i}" {target} {gear} {rng}/>')
     hover = " ".join(_f(t) for t in np.clip(spec.hover_thrusts(), 0.0, tmax))
-    has_act = lagged and spec.actuator in ("auto", "joint", "gain", "bias")
+    has_act = lagged and spec.actuator in ("auto", "joint")
     has_act = has_act or spec.actuator == "integrator"
     act = f' act="{hover}"' if has_act else ""
     indent = "\n      "

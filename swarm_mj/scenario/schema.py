@@ -383,8 +383,14 @@ class Obstacle:
 class PhysicsSpec:
     """The physical model (`--model physical`)."""
 
-    timestep: float | None = real(
-        None, positive=True, hi=0.05, unit="s", doc="physics step (default: the MJCF's)"
+    timestep: float = real(
+        0.002,
+        positive=True,
+        hi=0.05,
+        unit="s",
+        doc="physics step, whatever the vehicle MJCF declares (a run whose vehicle "
+        "file declares another says so in its warnings); refused if too coarse for the "
+        "controller's fastest closed-loop pole (docs/physical.md)",
     )
 
 

@@ -193,7 +193,7 @@ class _Flight:
         scenario = self.scenario
         path = vehicle_path(scenario.swarm.vehicle)
         self.vehicle = mujoco.MjModel.from_xml_path(str(path))
-        timestep = scenario.physics.timestep or self.vehicle.opt.timestep
+        timestep = scenario.physics.timestep  # whatever the file declares (issue 15)
         # The controllers are designed for the step they run at.
         self.vehicle.opt.timestep = timestep
         self.scene = build_swarm_scene(path, x0, scenario.obstacles, visual=False)  # see its doc
