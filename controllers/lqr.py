@@ -117,6 +117,14 @@ def design_lqr(model: mujoco.MjModel, tolerances: LQRTolerances = LQRTolerances(
     )
 
 
+def fastest_pole(design: LQRDesign) -> float:
+    """rad/s: the magnitude of the fastest closed-loop pole, as a continuous
+    pole s = ln(z) / dt of the discrete design's z."""
+    z = np.asarray(design.closed_loop_poles, complex)
+    with np.errstate(divide="ignore"):
+        return float(np.max(np.abs(np.log(z)))) / design.params.timestep
+
+
 def design(model: mujoco.MjModel) -> LQRDesign:
     """The registry's design (controllers/__init__.py): `design_lqr` with the default tolerances."""
     return design_lqr(model)

@@ -82,7 +82,10 @@ TORQUE_SHARE = 0.8
 # Share of that the attitude loop plans to brake with (the rest is the rate
 # loop's to correct with): see _sqrt_controller.
 BRAKE_SHARE = 0.5
-MIN_LAG = 5.0  # the design lag is at least this many physics steps (no-lag rotors)
+# The design lag is at least this (s): a file of plain motors models no lag,
+# but no propeller changes its thrust much faster; a fixed time, not a number
+# of physics steps, so the gains (and the path flown) do not depend on the step.
+MIN_LAG = 0.02
 
 
 def _place(pattern: np.ndarray, pole_sum: float) -> tuple[np.ndarray, np.ndarray]:
@@ -130,15 +133,25 @@ class PIDGains:
 
 def design_pid(params: VehicleParams, position_rate: float = POSITION_RATE) -> PIDGains:
     """Place the poles of the cascade for the vehicle `params` (from its MJCF)."""
-    tau = max(float(np.max(params.motor_tau)), MIN_LAG * params.timestep)
+    lag = float(np.max(params.motor_tau))
+    tau = max(lag, MIN_LAG)
+    # The D terms (kdd, kdd_z: the measured accelerations fed back) speed up a
+    # loop beyond its lag's pole sum 1 / tau; rotors faster than the design lag
+    # answer them within one step, which they would then drive at the step
+    # rate (the path would depend on the physics step): such rotors get none.
+    speedup = LAG_SPEEDUP if lag >= MIN_LAG else 1.0
     alpha_limit = TORQUE_SHARE * angular_acceleration_authority(params)
-    pole_sum = _attitude_pole_sum(tau, alpha_limit[:2].min())
+    pole_sum = min(_attitude_pole_sum(tau, alpha_limit[:2].min()), speedup / tau)
+    if pole_sum * tau < 1.0:
+        # The rotors' authority allows less than the lag's own pole sum 1 / tau
+        # (kdd >= 0): the loops are designed as for rotors that slow, kdd = 0.
+        tau = 1.0 / pole_sum
     c, lateral_poles = _place(LATERAL_POLES, pole_sum)
     kdd = tau * c[1] - 1.0
     kr_rp = tau * c[2]
     ka_rp = c[3] / c[2]
     kd_xy, kp_xy = c[4] / c[3], c[5] / c[3]
-    c, vertical_poles = _place(VERTICAL_POLES, LAG_SPEEDUP / tau)
+    c, vertical_poles = _place(VERTICAL_POLES, speedup / tau)
     kdd_z, kd_z, kp_z = tau * c[1] - 1.0, tau * c[2], tau * c[3]
     c, yaw_poles = _place(YAW_POLES, pole_sum)  # the same kdd as roll and pitch
     kr_yaw, ka_yaw = tau * c[2], c[3] / c[2]
@@ -165,9 +178,10 @@ def _attitude_pole_sum(tau: float, alpha_limit: float) -> float:
     """Pole sum (1/s) of the lateral channel: LAG_SPEEDUP / tau, unless that makes
     the attitude loop's natural frequency sqrt(kr ka) so high that the largest
     tilt (`ERROR_LIMITS`) would ask for more angular acceleration than the
-    rotors give (sqrt(kr ka) <= sqrt(alpha_limit / tilt)); never below 1 / tau
-    (kdd >= 0). The Crazyflie keeps 2 / tau; the 1 kg vehicle, with a quarter of
-    its angular authority, gets about 1.3 / tau (at 2 / tau it flipped in the swarm).
+    rotors give (sqrt(kr ka) <= sqrt(alpha_limit / tilt)); below 1 / tau the
+    design lag is raised to match (`design_pid`). The Crazyflie keeps 2 / tau;
+    the 1 kg vehicle, with a quarter of its angular authority, gets about
+    1.3 / tau (at 2 / tau it flipped in the swarm).
     """
     pole_sum = LAG_SPEEDUP / tau
     c, _ = _place(LATERAL_POLES, pole_sum)
@@ -176,7 +190,7 @@ def _attitude_pole_sum(tau: float, alpha_limit: float) -> float:
     allowed = np.sqrt(alpha_limit / tilt)
     if frequency > allowed:
         pole_sum *= (allowed / frequency) ** (2.0 / 3.0)
-    return max(pole_sum, 1.0 / tau)
+    return pole_sum
 
 
 def angular_acceleration_authority(params: VehicleParams) -> np.ndarray:
@@ -189,6 +203,11 @@ def angular_acceleration_authority(params: VehicleParams) -> np.ndarray:
         np.column_stack([params.rotor_pos[:, 1], params.rotor_pos[:, 0], params.rotor_torque])
     )
     return (margin @ lever) / np.diag(params.inertia)
+
+
+def fastest_pole(gains: PIDGains) -> float:
+    """rad/s: the magnitude of the fastest placed closed-loop pole."""
+    return float(max(np.abs(p).max() for p in gains.poles.values()))
 
 
 def design(model) -> PIDGains:

@@ -36,8 +36,8 @@ class Model:
       progress bar over several runs moves at an even pace.
     check: refuses a scenario the model cannot run (ScenarioError); None: none.
     as_flown: the scenario with the model's defaults filled in; None: as given.
-    unmodelled: the warning for the scenario's faults that have no effect in
-      this model, or None.
+    unmodelled: the warning for what of the scenario this model does not run
+      as given (faults with no effect; a vehicle file's own timestep), or None.
     controlled: the model flies a controller (`--controller`), which names its runs.
     """
 
@@ -106,6 +106,12 @@ def _check_physical(scenario: Scenario) -> None:
     check_vehicle(scenario)
 
 
+def _physical_notes(scenario: Scenario) -> str | None:
+    from swarm_mj.sim.physical import vehicle_timestep_warning
+
+    return vehicle_timestep_warning(scenario)
+
+
 def _physical_scenario(scenario: Scenario) -> Scenario:
     from swarm_mj.sim.physical import physical_scenario
 
@@ -124,6 +130,7 @@ MODELS: dict[str, Model] = {
             weight=1.0,
             check=_check_physical,
             as_flown=_physical_scenario,
+            unmodelled=_physical_notes,
             controlled=True,
         ),
     )

@@ -38,6 +38,11 @@ RECORD_HZ = 50.0  # rate of the full-state record (for videos)
 FAR_FROM_REFERENCE = 0.15  # m, Crazyswarm2's simulated-flight tolerance
 RUNAWAY_SPEED = 50.0  # m/s: no quadrotor of this kind flies this fast (a runaway)
 RUNAWAY_DISTANCE = 10.0  # m from its reference: the controller has lost the vehicle
+# The coarsest physics step for a controller whose fastest closed-loop pole is
+# p (rad/s): dt |p| <= POLE_STEP. The law holds its output over a step, a
+# delay of about dt / 2, which costs a phase of |p| dt / 2 at the pole's
+# frequency: 0.5 keeps that to 14 degrees, a quarter of a 60-degree margin.
+POLE_STEP = 0.5
 
 
 def physical_defaults(scenario: Scenario) -> dict[str, float]:
@@ -81,6 +86,35 @@ def check_vehicle(scenario: Scenario) -> None:
                 f"{scenario.source}: faults.motor_degradation[{i}].motor: must be < "
                 f"{len(rotors)} (the vehicle's rotors: {', '.join(rotors)}), got {d.motor}"
             )
+
+
+def check_timestep(scenario: Scenario, controller: str, design, dt: float) -> None:
+    """Refuse a physics step too coarse for the controller's fastest closed-loop
+    pole on the vehicle (`POLE_STEP`); a law without `fastest_pole` is not judged."""
+    fastest = getattr(CONTROLLERS[controller].load(), "fastest_pole", None)
+    if fastest is None:
+        return
+    pole = fastest(design)
+    if not pole * dt <= POLE_STEP:
+        raise ScenarioError(
+            f"{scenario.source}: physics.timestep: {dt:g} s is too coarse for the {controller} "
+            f"controller on this vehicle: its fastest closed-loop pole is {pole:.3g} rad/s and "
+            f"dt x |pole| must be at most {POLE_STEP:g} (dt <= {POLE_STEP / pole:.2g} s)"
+        )
+
+
+def vehicle_timestep_warning(scenario: Scenario) -> str | None:
+    """The warning for a vehicle file that declares another physics step than the run's."""
+    import mujoco
+
+    path = vehicle_path(scenario.swarm.vehicle)
+    declared = mujoco.MjModel.from_xml_path(str(path)).opt.timestep
+    if abs(declared - scenario.physics.timestep) <= 1e-12:
+        return None
+    return (
+        f"physics.timestep: the run steps at {scenario.physics.timestep:g} s; the vehicle file "
+        f"{path.name} declares {declared:g} s, which is not used"
+    )
 
 
 def run_physical(
@@ -225,6 +259,7 @@ class _Flight:
         """The controller's design and the compiled flight loop, with weak motors."""
         params = vehicle_params(self.vehicle)
         design = _design(self.controller, self.vehicle, params)
+        check_timestep(self.scenario, self.controller, design, self.dt)
         scene = self.scene
         adr = np.column_stack([scene.qpos_adr, scene.qvel_adr, scene.body_ids])
         self.loop = _new_loop(
