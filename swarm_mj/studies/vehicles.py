@@ -26,7 +26,7 @@ from swarm_mj.studies.flightcheck import FAR_SHARE_LIMIT, check, fly, load, step
 HOVER_LIMIT = 0.01  # m over 10 s
 OVERSHOOT_LIMIT = 0.10
 SETTLE_LIMIT = 2.5  # s, the issue's, where the vehicle's authority allows it
-SETTLE_MULTIPLE = 4.0  # the derived bound: this many times the minimum-time step
+SETTLE_MULTIPLE = 2.5  # the derived bound: this many times the minimum-time step
 LAG_SWITCHES = 2.0  # a bang-bang step switches twice; each costs a lag
 PATH_GAP_LIMIT = 0.01  # m, 1 kHz against 500 Hz
 STEP = 1.0  # m
@@ -60,9 +60,9 @@ def _sinusoid(k: int, start: np.ndarray) -> np.ndarray:
     return trajectory_point("sinusoidal", k * 0.1, start=start, **kw)
 
 
-def single_vehicle(path, controller: str) -> dict:
-    """Hover, steps and 1 kHz / 500 Hz paths of the vehicle at `path` (flown
-    from its hover keyframe at the physics step 2 ms)."""
+def single_vehicle(path, controller: str, paths: bool = True) -> dict:
+    """Hover, steps and (`paths`) 1 kHz / 500 Hz paths of the vehicle at `path`
+    (flown from its hover keyframe at the physics step 2 ms)."""
     model = load(str(path), 0.002)
     params = vehicle_params(model)
     hover = model.key("hover").qpos[:3].copy()
@@ -78,6 +78,8 @@ def single_vehicle(path, controller: str) -> dict:
         row[f"overshoot_{name}"] = float(overshoot)
         row[f"settling_{name}_s"] = float(settling)
         row[f"bound_{name}_s"] = bound
+    if not paths:
+        return row
     slow = fly(model, controller, lambda k: _sinusoid(k, hover), 8.0)
     fast = fly(load(str(path), 0.001), controller, lambda k: _sinusoid(k, hover), 8.0)
     row["path_gap_m"] = float(np.abs(slow - fast[1::2]).max())
