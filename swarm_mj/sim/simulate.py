@@ -12,11 +12,11 @@ import numpy as np
 
 from swarm_mj.common.errors import UserClassError
 from swarm_mj.common.files import staged_folder
-from swarm_mj.common.paths import vehicle_path
 from swarm_mj.common.progress import Progress
 from swarm_mj.planning.planner import Planner, obstacle_set
 from swarm_mj.planning.trajectories import duration
 from swarm_mj.scenario import Scenario, ScenarioError, load_scenario
+from swarm_mj.scenario.vehicle_size import vehicle_radius as read_vehicle_radius
 from swarm_mj.sim import metrics as m
 from swarm_mj.sim.models import MODELS  # noqa: F401  (re-exported: `choices=MODELS`)
 from swarm_mj.sim.models import model as get_model
@@ -87,7 +87,8 @@ class Result:
         except (ValueError, KeyError, TypeError):
             raise ScenarioError(f"{folder / 'metrics.json'}: not the metrics of a run") from None
         raw.pop("source", None)
-        scenario = from_dict(raw, source=str(folder / "metrics.json"))
+        # A user's planner need not be importable where a saved run is read.
+        scenario = from_dict(raw, source=str(folder / "metrics.json"), imports=False)
         with np.load(folder / "trajectory.npz") as t:
             trajectory = {key: t[key] for key in t.files}
         return cls(
@@ -102,18 +103,9 @@ class Result:
 
 
 def vehicle_radius(scenario: Scenario) -> float:
-    from swarm_mj.sim.collision import collision_radius
-
-    path = vehicle_path(scenario.swarm.vehicle)
-    if not path.is_file():
-        raise ScenarioError(
-            f"{scenario.source}: swarm.vehicle: no such vehicle or MJCF file: {path}"
-        )
-    try:
-        radius = collision_radius(str(path.resolve()))
-    except ValueError as exc:  # MuJoCo's compile errors span lines: keep one
-        reason = " ".join(str(exc).split())
-        raise ScenarioError(f"{scenario.source}: swarm.vehicle: {path}: {reason}") from None
+    """The collision radius (m) of the scenario's vehicle; refuses a safety
+    distance below the vehicle's diameter."""
+    radius = read_vehicle_radius(scenario.swarm.vehicle, scenario.source)
     if scenario.swarm.safety_distance < 2.0 * radius:
         raise ScenarioError(
             f"{scenario.source}: swarm.safety_distance: {scenario.swarm.safety_distance:g} m is "
@@ -137,13 +129,17 @@ def simulate(
     overrides: dict[str, Any] | list[str] | None = None,
     controller: str = "lqr",
     progress: bool = False,
+    planner: type | object | None = None,
 ) -> Result:
     """Run a scenario and return its `Result`.
 
     `scenario` is a `Scenario`, a built-in name or a TOML path; `overrides` are
     dotted keys applied when loading by name or path; `seed` replaces the
     scenario's seed; `controller` flies the physical model; `progress` shows a
-    progress bar on a terminal.
+    progress bar on a terminal. `planner`: the planning method instead of the
+    scenario's `planner.method`: a class (built as the scenario's would be,
+    with its `[planner.params]`) or a ready instance (its state carries over
+    if it is used twice); the scenario then names it `module:ClassName`.
     """
     t_setup = time.perf_counter()
     if not isinstance(scenario, Scenario):
@@ -152,6 +148,8 @@ def simulate(
         raise ValueError("overrides apply when loading: pass a name or path, or use load_scenario")
     if seed is not None:
         scenario = with_seed(scenario, seed)
+    if planner is not None:
+        scenario = with_planner(scenario, planner)
     entry = get_model(model)
 
     radius = vehicle_radius(scenario)
@@ -165,7 +163,7 @@ def simulate(
         bar = Progress(scenario.iterations, f"{scenario.name} ({model})", weight=entry.weight)
     t_loop = time.perf_counter()
     try:
-        flight = entry.run(scenario, x, streams, bar, controller)
+        flight = entry.run(scenario, x, streams, bar, controller, planner)
     finally:
         if bar is not None:
             bar.close()
@@ -187,6 +185,22 @@ def simulate(
     if status["status"] == "interrupted":
         raise Interrupted(result)
     return result
+
+
+def with_planner(scenario: Scenario, planner: type | object) -> Scenario:
+    """The scenario naming `planner` (a class or an instance) as its method."""
+    from dataclasses import replace
+
+    from swarm_mj.planning.methods import METHODS, method_name
+
+    name = method_name(planner)
+    if not callable(getattr(planner, "step", None)):
+        raise UserClassError(f"planner: {name}: has no step(obs) method (planning/interface.py)")
+    if name in METHODS and scenario.planner.params:
+        raise ScenarioError(
+            f"{scenario.source}: planner.params: the built-in method {name!r} takes no params"
+        )
+    return scenario.replace(planner=replace(scenario.planner, method=name))
 
 
 def final_target(scenario: Scenario, planner: Planner) -> np.ndarray:
