@@ -133,19 +133,7 @@ class PIDGains:
 
 def design_pid(params: VehicleParams, position_rate: float = POSITION_RATE) -> PIDGains:
     """Place the poles of the cascade for the vehicle `params` (from its MJCF)."""
-    lag = float(np.max(params.motor_tau))
-    tau = max(lag, MIN_LAG)
-    # The D terms (kdd, kdd_z: the measured accelerations fed back) speed up a
-    # loop beyond its lag's pole sum 1 / tau; rotors faster than the design lag
-    # answer them within one step, which they would then drive at the step
-    # rate (the path would depend on the physics step): such rotors get none.
-    speedup = LAG_SPEEDUP if lag >= MIN_LAG else 1.0
-    alpha_limit = TORQUE_SHARE * angular_acceleration_authority(params)
-    pole_sum = min(_attitude_pole_sum(tau, alpha_limit[:2].min()), speedup / tau)
-    if pole_sum * tau < 1.0:
-        # The rotors' authority allows less than the lag's own pole sum 1 / tau
-        # (kdd >= 0): the loops are designed as for rotors that slow, kdd = 0.
-        tau = 1.0 / pole_sum
+    tau, speedup, pole_sum, alpha_limit = lateral_design(params)
     c, lateral_poles = _place(LATERAL_POLES, pole_sum)
     kdd = tau * c[1] - 1.0
     kr_rp = tau * c[2]
@@ -172,6 +160,27 @@ def design_pid(params: VehicleParams, position_rate: float = POSITION_RATE) -> P
         position_period=1.0 / position_rate,
         angular_acceleration_limit=alpha_limit,
     )
+
+
+def lateral_design(params: VehicleParams) -> tuple[float, float, float, np.ndarray]:
+    """The lateral channel's design for the vehicle `params`: the design lag tau
+    (s), the speed-up of the other channels (their pole sum in units of
+    1 / tau), the lateral pole sum (1/s) and the angular acceleration limit
+    (3,) rad/s^2. Shared by the SE(3) law (controllers/se3.py)."""
+    lag = float(np.max(params.motor_tau))
+    tau = max(lag, MIN_LAG)
+    # The D terms (kdd, kdd_z: the measured accelerations fed back) speed up a
+    # loop beyond its lag's pole sum 1 / tau; rotors faster than the design lag
+    # answer them within one step, which they would then drive at the step
+    # rate (the path would depend on the physics step): such rotors get none.
+    speedup = LAG_SPEEDUP if lag >= MIN_LAG else 1.0
+    alpha_limit = TORQUE_SHARE * angular_acceleration_authority(params)
+    pole_sum = min(_attitude_pole_sum(tau, alpha_limit[:2].min()), speedup / tau)
+    if pole_sum * tau < 1.0:
+        # The rotors' authority allows less than the lag's own pole sum 1 / tau
+        # (kdd >= 0): the loops are designed as for rotors that slow, kdd = 0.
+        tau = 1.0 / pole_sum
+    return tau, speedup, pole_sum, alpha_limit
 
 
 def _attitude_pole_sum(tau: float, alpha_limit: float) -> float:

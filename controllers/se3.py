@@ -39,8 +39,9 @@ with tau the sped-up lag (below). The s^4 (s^2) coefficient is fixed by the
 plant: whatever the gains, the poles' real parts sum to -1 / tau. So the gains
 follow from a pole pattern scaled to that sum (the cascaded PID's patterns,
 controllers/pid.py, whose lateral chain has the same form): kw = tau c2,
-kr = tau c3, kd = c4 / c3, kp = c5 / c3 of the monic polynomial. A vehicle
-whose rotors have no lag is designed for a lag of MIN_LAG physics steps.
+kr = tau c3, kd = c4 / c3, kp = c5 / c3 of the monic polynomial. The sum is
+the PID's lateral one (`pid.lateral_design`): rotors without lag, or faster
+than MIN_LAG (20 ms), are designed for MIN_LAG and get no thrust loop.
 
 The paper's law has no saturations; as in the other laws, the position error,
 velocity error, fed-forward acceleration and tilt are bounded before it
@@ -63,11 +64,9 @@ from controllers.mixer import to_wrench
 from controllers.pid import (
     LATERAL_POLES,
     MIN_LAG,
-    TORQUE_SHARE,
     VERTICAL_POLES,
     YAW_POLES,
-    _attitude_pole_sum,
-    angular_acceleration_authority,
+    lateral_design,
 )
 from controllers.reference import STATE as REFERENCE_STATE
 from controllers.rows import row_scale
@@ -120,8 +119,10 @@ def _place(pattern: np.ndarray, pole_sum: float) -> tuple[np.ndarray, np.ndarray
 def design_se3(params: VehicleParams) -> SE3Gains:
     """Place the poles of the linearised law for the vehicle `params` (from its MJCF)."""
     lag = float(np.max(params.motor_tau))
-    alpha_limit = TORQUE_SHARE * angular_acceleration_authority(params)
-    pole_sum = _attitude_pole_sum(max(lag, MIN_LAG * params.timestep), alpha_limit[:2].min())
+    # The PID's lateral pole sum (its lag handling: rotors without lag, or
+    # faster than MIN_LAG, designed for MIN_LAG; the sum capped by the
+    # angular authority). The gains are placed for the lag 1 / pole_sum.
+    _, _, pole_sum, _ = lateral_design(params)
     tau = 1.0 / pole_sum
     c, lateral = _place(LATERAL_POLES, 1.0 / tau)
     kw_rp, kr_rp, kd_xy, kp_xy = tau * c[2], tau * c[3], c[4] / c[3], c[5] / c[3]
@@ -136,9 +137,24 @@ def design_se3(params: VehicleParams) -> SE3Gains:
         kw=np.array([kw_rp, kw_rp, kw_yaw]),
         poles={"lateral": lateral, "vertical": vertical, "yaw": yaw},
         design_lag=tau,
-        thrust_loop=lag * pole_sum - 1.0 if lag > 0.0 else 0.0,
+        thrust_loop=_thrust_loop(lag, pole_sum),
         params=params,
     )
+
+
+def _thrust_loop(lag: float, pole_sum: float) -> float:
+    """kappa, which speeds rotors of lag `lag` (s) to 1 / `pole_sum`; as the
+    PID's kdd, none for rotors faster than MIN_LAG (they would answer it within
+    a step and chatter at the step rate) nor where the authority allows less
+    than the rotors' own pole sum (the rotors are then faster than designed)."""
+    if lag < MIN_LAG:
+        return 0.0
+    return max(lag * pole_sum - 1.0, 0.0)
+
+
+def fastest_pole(gains: SE3Gains) -> float:
+    """rad/s: the magnitude of the fastest placed closed-loop pole."""
+    return float(max(np.abs(p).max() for p in gains.poles.values()))
 
 
 def design(model) -> SE3Gains:
