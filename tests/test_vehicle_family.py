@@ -107,8 +107,7 @@ def test_generated_vehicles_fly_the_swarm_scenarios(seed, controller, folder):
 
 def _run(path, *extra, scenario="formation-square"):
     return run_cli(
-        "run", scenario, "--model", "physical", "--set", f"swarm.vehicle={path}",
-        "--set", "swarm.safety_distance=1.0", *extra,
+        "run", scenario, "--model", "physical", "--set", f"swarm.vehicle={path}", *extra
     )  # fmt: skip
 
 
@@ -167,7 +166,7 @@ def test_the_physics_step_is_the_scenario_s_and_a_different_file_step_is_a_warni
     path = write_vehicle(THIRD_PARTY, folder)  # declares 0.01 s
     m = simulate(
         "formation-square", model="physical", controller="lqr",
-        overrides=[f"swarm.vehicle={path}", "swarm.safety_distance=1.0", "iterations=3"],
+        overrides=[f"swarm.vehicle={path}", "iterations=3"],
     ).metrics  # fmt: skip
     assert m["physics_dt_s"] == 0.002
     assert any("physics.timestep" in w and "0.01" in w for w in m["warnings"]), m["warnings"]

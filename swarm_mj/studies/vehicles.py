@@ -87,16 +87,12 @@ def single_vehicle(path, controller: str, paths: bool = True) -> dict:
 
 
 def swarm(path, controller: str, scenarios=SCENARIOS) -> dict:
-    """far_from_reference_share, status and contacts of each swarm scenario."""
-    from swarm_mj.sim.collision import collision_radius
-
-    # The scenarios' 0.5 m safety distance is below a large vehicle's size: at
-    # least 1.5 diameters (until the default follows the vehicle's size).
-    safety = max(0.5, round(3.0 * collision_radius(str(path)), 3))
+    """far_from_reference_share, status and contacts of each swarm scenario,
+    flown with the safety distance the project scales to the vehicle
+    (swarm_mj/scenario/vehicle_size.py)."""
     row = {}
     for name in scenarios:
-        overrides = [f"swarm.vehicle={path}", f"swarm.safety_distance={safety}"]
-        r = check(name, controller, overrides=overrides)
+        r = check(name, controller, overrides=[f"swarm.vehicle={path}"])
         row[f"{name}_far"] = r["far_from_reference_share"]
         row[f"{name}_status"] = r["status"]
         row[f"{name}_contacts"] = r["contacts"]
