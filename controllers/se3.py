@@ -102,6 +102,7 @@ class SE3Gains:
     poles: dict[str, np.ndarray]  # the placed closed-loop poles of each channel
     design_lag: float  # s, the rotors' lag the gains were placed for (sped up)
     thrust_loop: float  # kappa: wrench fed back per newton the rotors lag behind
+    angular_acceleration_limit: np.ndarray  # (3,) rad/s^2 the law may ask, body axes
     params: VehicleParams
 
     def position_limit(self) -> tuple[float, float]:
@@ -122,7 +123,7 @@ def design_se3(params: VehicleParams) -> SE3Gains:
     # The PID's lateral pole sum (its lag handling: rotors without lag, or
     # faster than MIN_LAG, designed for MIN_LAG; the sum capped by the
     # angular authority). The gains are placed for the lag 1 / pole_sum.
-    _, _, pole_sum, _ = lateral_design(params)
+    _, _, pole_sum, alpha_limit = lateral_design(params)
     tau = 1.0 / pole_sum
     c, lateral = _place(LATERAL_POLES, 1.0 / tau)
     kw_rp, kr_rp, kd_xy, kp_xy = tau * c[2], tau * c[3], c[4] / c[3], c[5] / c[3]
@@ -138,6 +139,7 @@ def design_se3(params: VehicleParams) -> SE3Gains:
         poles={"lateral": lateral, "vertical": vertical, "yaw": yaw},
         design_lag=tau,
         thrust_loop=_thrust_loop(lag, pole_sum),
+        angular_acceleration_limit=alpha_limit,
         params=params,
     )
 
@@ -184,6 +186,7 @@ CONSTANTS = [
     ("se3_jerk_limit", "f8"),  # g/s
     ("se3_dt", "f8"),  # s
     ("se3_thrust_loop", "f8"),
+    ("se3_alpha", "f8", 3),  # rad/s^2, the angular acceleration limit
 ]
 
 
@@ -202,6 +205,7 @@ def fill_constants(record, gains: SE3Gains, dt: float) -> None:
     record["se3_jerk_limit"] = JERK_LIMIT
     record["se3_dt"] = dt
     record["se3_thrust_loop"] = gains.thrust_loop
+    record["se3_alpha"] = gains.angular_acceleration_limit
 
 
 def constants(gains: SE3Gains, dt: float) -> np.ndarray:
@@ -314,6 +318,11 @@ def se3_law(s, c, pos, rot, vel, rate, first, out, work):
     alpha[0] -= rate[1] * wd[2] - rate[2] * wd[1]
     alpha[1] -= rate[2] * wd[0] - rate[0] * wd[2]
     alpha[2] -= rate[0] * wd[1] - rate[1] * wd[0]
+    # At most the share of the rotors' angular authority the PID's rate loop
+    # may ask (pid.TORQUE_SHARE): beyond it the mixer cuts the torque anyway,
+    # and a law that keeps asking for more than it gets loses its damping.
+    for a in range(3):
+        alpha[a] = min(max(alpha[a], -c.se3_alpha[a]), c.se3_alpha[a])
     jw, ja = work[8], work[10]
     for a in range(3):
         jw[a] = 0.0
