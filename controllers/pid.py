@@ -133,7 +133,7 @@ class PIDGains:
 
 def design_pid(params: VehicleParams, position_rate: float = POSITION_RATE) -> PIDGains:
     """Place the poles of the cascade for the vehicle `params` (from its MJCF)."""
-    tau, speedup, pole_sum, alpha_limit = lateral_design(params)
+    tau, speedup, pole_sum, alpha_limit = lateral_design(params, angular_acceleration_limit(params))
     c, lateral_poles = _place(LATERAL_POLES, pole_sum)
     kdd = tau * c[1] - 1.0
     kr_rp = tau * c[2]
@@ -162,11 +162,15 @@ def design_pid(params: VehicleParams, position_rate: float = POSITION_RATE) -> P
     )
 
 
-def lateral_design(params: VehicleParams) -> tuple[float, float, float, np.ndarray]:
+def lateral_design(
+    params: VehicleParams, alpha_limit: np.ndarray | None = None
+) -> tuple[float, float, float, np.ndarray]:
     """The lateral channel's design for the vehicle `params`: the design lag tau
     (s), the speed-up of the other channels (their pole sum in units of
     1 / tau), the lateral pole sum (1/s) and the angular acceleration limit
-    (3,) rad/s^2. Shared by the SE(3) law (controllers/se3.py)."""
+    (3,) rad/s^2 (`alpha_limit`; default TORQUE_SHARE of each axis's authority
+    alone, as the SE(3) law (controllers/se3.py) asks; the PID's is the joint
+    `angular_acceleration_limit`)."""
     lag = float(np.max(params.motor_tau))
     tau = max(lag, MIN_LAG)
     # The D terms (kdd, kdd_z: the measured accelerations fed back) speed up a
@@ -174,7 +178,8 @@ def lateral_design(params: VehicleParams) -> tuple[float, float, float, np.ndarr
     # answer them within one step, which they would then drive at the step
     # rate (the path would depend on the physics step): such rotors get none.
     speedup = LAG_SPEEDUP if lag >= MIN_LAG else 1.0
-    alpha_limit = TORQUE_SHARE * angular_acceleration_authority(params)
+    if alpha_limit is None:
+        alpha_limit = TORQUE_SHARE * angular_acceleration_authority(params)
     pole_sum = min(_attitude_pole_sum(tau, alpha_limit[:2].min()), speedup / tau)
     if pole_sum * tau < 1.0:
         # The rotors' authority allows less than the lag's own pole sum 1 / tau
@@ -200,6 +205,26 @@ def _attitude_pole_sum(tau: float, alpha_limit: float) -> float:
     if frequency > allowed:
         pole_sum *= (allowed / frequency) ** (2.0 / 3.0)
     return pole_sum
+
+
+def angular_acceleration_limit(params: VehicleParams) -> np.ndarray:
+    """(3,) rad/s^2 the rate loop may ask about each body axis, chosen jointly
+    so that roll, pitch and yaw all at their limits at once stay within every
+    rotor's margin from hover (the mixer's inverse allocation): roll and pitch
+    share TORQUE_SHARE of the margin, yaw (which the mixer sheds first) the
+    rest. Per axis alone each could take the whole margin; in a diagonal move
+    on an X layout roll and pitch then asked for twice what the rotors give
+    together, the mixer cut both and the attitude loop oscillated."""
+    hover = params.hover_rotor_thrusts
+    margin = np.minimum(hover - params.thrust_min, params.thrust_max - hover)  # (R,) N
+    # Rotor thrust (N) per rad/s^2 about each axis: the inverse allocation's
+    # torque columns times the inertia. Over the margin: the share of each
+    # rotor's margin one rad/s^2 takes.
+    use = np.abs(np.linalg.inv(params.allocation)[:, 1:]) * np.diag(params.inertia)
+    use = use / margin[:, None]
+    roll_pitch = TORQUE_SHARE / use[:, :2].sum(axis=1).max()
+    yaw = (1.0 - TORQUE_SHARE) / use[:, 2].max()
+    return np.array([roll_pitch, roll_pitch, yaw])
 
 
 def angular_acceleration_authority(params: VehicleParams) -> np.ndarray:
@@ -326,11 +351,15 @@ def pid_position_loop(s, c, pos, vel, first, work):
     a_z = 0.0 if first else (vel[2] - s.last_vz) / period
     s.last_vz = vel[2]
     acc[2] += c.pid_kdd_z * (ff[2] - a_z)
-    # Bounded tilt: the horizontal part is clipped, the vertical kept.
-    k = row_scale(acc[0], acc[1], 0.0, c.pid_tilt_limit * g)
+    # Bounded tilt: the vertical part is kept (never asking to fall freely or
+    # invert), the horizontal clipped to tilt_limit times the lift that is left
+    # (at most g): the tilt stays within atan(tilt_limit) whatever the vertical
+    # loop asks (as PX4 limits it). A horizontal bound of tilt_limit g alone let
+    # a vehicle braking a climb (lift near 0) ask for up to 83 degrees, and flip.
+    acc[2] = max(acc[2], -0.9 * g)
+    k = row_scale(acc[0], acc[1], 0.0, c.pid_tilt_limit * min(g, acc[2] + g))
     acc[0] *= k
     acc[1] *= k
-    acc[2] = max(acc[2], -0.9 * g)  # never ask to fall freely or invert
     b = (acc[0], acc[1], acc[2] + g)
     norm = math.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2])
     for a in range(3):
