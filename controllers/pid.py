@@ -133,7 +133,11 @@ class PIDGains:
 
 def design_pid(params: VehicleParams, position_rate: float = POSITION_RATE) -> PIDGains:
     """Place the poles of the cascade for the vehicle `params` (from its MJCF)."""
-    tau, speedup, pole_sum, alpha_limit = lateral_design(params, angular_acceleration_limit(params))
+    # The pole sum is sized on each axis's authority alone (a tilt step about
+    # one axis, `_attitude_pole_sum`); the rate loop's clip is the joint limit,
+    # which holds when roll, pitch and yaw ask at once.
+    tau, speedup, pole_sum, _ = lateral_design(params)
+    alpha_limit = angular_acceleration_limit(params)
     c, lateral_poles = _place(LATERAL_POLES, pole_sum)
     kdd = tau * c[1] - 1.0
     kr_rp = tau * c[2]
@@ -162,14 +166,12 @@ def design_pid(params: VehicleParams, position_rate: float = POSITION_RATE) -> P
     )
 
 
-def lateral_design(
-    params: VehicleParams, alpha_limit: np.ndarray | None = None
-) -> tuple[float, float, float, np.ndarray]:
+def lateral_design(params: VehicleParams) -> tuple[float, float, float, np.ndarray]:
     """The lateral channel's design for the vehicle `params`: the design lag tau
     (s), the speed-up of the other channels (their pole sum in units of
     1 / tau), the lateral pole sum (1/s) and the angular acceleration limit
-    (3,) rad/s^2 (`alpha_limit`; default TORQUE_SHARE of each axis's authority
-    alone, as the SE(3) law (controllers/se3.py) asks; the PID's is the joint
+    (3,) rad/s^2 of each axis alone (TORQUE_SHARE of its authority: the SE(3)
+    law's clip, controllers/se3.py; the PID clips to the joint
     `angular_acceleration_limit`)."""
     lag = float(np.max(params.motor_tau))
     tau = max(lag, MIN_LAG)
@@ -178,8 +180,7 @@ def lateral_design(
     # answer them within one step, which they would then drive at the step
     # rate (the path would depend on the physics step): such rotors get none.
     speedup = LAG_SPEEDUP if lag >= MIN_LAG else 1.0
-    if alpha_limit is None:
-        alpha_limit = TORQUE_SHARE * angular_acceleration_authority(params)
+    alpha_limit = TORQUE_SHARE * angular_acceleration_authority(params)
     pole_sum = min(_attitude_pole_sum(tau, alpha_limit[:2].min()), speedup / tau)
     if pole_sum * tau < 1.0:
         # The rotors' authority allows less than the lag's own pole sum 1 / tau
