@@ -5,7 +5,14 @@ import numpy as np
 import pytest
 
 from controllers.lqr import design_lqr
-from controllers.pid import ERROR_LIMITS, LAG_SPEEDUP, PIDController, design_pid
+from controllers.pid import (
+    ERROR_LIMITS,
+    LAG_SPEEDUP,
+    TORQUE_SHARE,
+    PIDController,
+    angular_acceleration_authority,
+    design_pid,
+)
 from controllers.vehicle import vehicle_params
 from swarm_mj.common.paths import vehicle_path
 
@@ -49,11 +56,11 @@ def test_the_linearised_cascade_has_the_placed_poles(vehicle):
     _assert_same_roots(np.linalg.eigvals(lateral), gains.poles["lateral"])
     pole_sum = -gains.poles["lateral"].real.sum()
     assert 1 / tau * (1 - 1e-6) <= pole_sum <= LAG_SPEEDUP / tau * (1 + 1e-6)
-    # The attitude loop asks at most the rotors' angular acceleration at full tilt.
+    # The attitude loop asks at most the rotors' angular acceleration about one
+    # axis at full tilt.
     tilt = np.arctan(ERROR_LIMITS["tilt_acceleration"])
-    assert kr * ka * tilt <= gains.angular_acceleration_limit[:2].min() * (1 + 1e-9) or (
-        pole_sum == pytest.approx(1 / tau)
-    )
+    one_axis = TORQUE_SHARE * angular_acceleration_authority(params)[:2].min()
+    assert kr * ka * tilt <= one_axis * (1 + 1e-9) or (pole_sum == pytest.approx(1 / tau))
     kp, kd, _ = gains.vertical
     kdd_z = gains.vertical_acceleration
     vertical = np.array([[0, 1, 0], [0, 0, 1], [-kp / tau, -kd / tau, -(1 + kdd_z) / tau]])
@@ -104,3 +111,55 @@ def test_the_position_loop_runs_at_100_hz():
     held = [pid.update(p, eye, zero, zero, moved, zero, zero)[0, 0] for _ in range(4)]
     np.testing.assert_allclose(held, first[0, 0])
     assert pid.update(p, eye, zero, zero, moved, zero, zero)[0, 0] > first[0, 0]
+
+
+def test_roll_pitch_and_yaw_at_their_limits_at_once_fit_the_rotors(tmp_path):
+    """Every corner of the rate loop's limits (+-roll, +-pitch, +-yaw), mixed
+    by the inverse allocation, moves each rotor from hover by at most its margin
+    (roll and pitch within TORQUE_SHARE of it), and some rotor uses all of it:
+    the limits are the largest that fit, over the built-ins and generated
+    vehicles of both layouts."""
+    import itertools
+
+    from models.generate import random_spec, write_vehicle
+
+    files = [vehicle_path(v) for v in ("crazyflie", "research_quad")]
+    files += [write_vehicle(random_spec(s), tmp_path) for s in range(12)]
+    for path in files:
+        p = vehicle_params(mujoco.MjModel.from_xml_path(str(path)))
+        limit = design_pid(p).angular_acceleration_limit
+        hover = p.hover_rotor_thrusts
+        margin = np.minimum(hover - p.thrust_min, p.thrust_max - hover)
+        inv = np.linalg.inv(p.allocation)
+        worst_rp, worst = np.zeros(4), np.zeros(4)
+        for signs in itertools.product((-1, 1), repeat=3):
+            torque = np.diag(p.inertia) * limit * signs
+            rp = np.abs(inv[:, 1:3] @ torque[:2])
+            worst_rp = np.maximum(worst_rp, rp)
+            worst = np.maximum(worst, np.abs(inv[:, 1:] @ torque))
+        assert (worst_rp <= TORQUE_SHARE * margin * (1 + 1e-9)).all(), path
+        assert (worst <= margin * (1 + 1e-9)).all(), path
+        assert np.isclose(worst_rp / margin, TORQUE_SHARE).any(), path
+
+
+def test_the_desired_tilt_stays_within_the_tilt_limit_whatever_the_vertical_loop_asks():
+    """Braking a climb asks for little lift; the horizontal part is then cut
+    with it, so the desired body z stays within atan(tilt_limit) of vertical
+    (a bound on the horizontal acceleration alone allowed up to 83 degrees)."""
+    model = mujoco.MjModel.from_xml_path(str(vehicle_path("research_quad")))
+    gains = design_pid(vehicle_params(model))
+    rng = np.random.default_rng(0)
+    n = 200
+    pid = PIDController(gains, n, model.opt.timestep)
+    pos = rng.uniform(-1, 1, (n, 3))
+    vel = rng.uniform(-3, 3, (n, 3))
+    ref = pos + rng.uniform(-5, 5, (n, 3))
+    a_ref = rng.uniform(-10, 10, (n, 3))
+    rot = np.broadcast_to(np.eye(3), (n, 3, 3))
+    pid.update(pos, rot, vel, np.zeros((n, 3)), ref, np.zeros((n, 3)), a_ref)
+    b3 = pid.state["b3_des"]
+    tilt = np.arccos(np.clip(b3[:, 2], -1, 1))
+    limit = np.arctan(ERROR_LIMITS["tilt_acceleration"])
+    assert tilt.max() <= limit + 1e-9
+    assert tilt.max() > 0.99 * limit  # the bound is reached: the test can see it
+    assert (pid.state["held_acc"][:, 2] < 0).any()  # some asked to brake a climb
