@@ -5,8 +5,8 @@ step as the scenario's, its warning and its refusal; the issue's third-party
 file as published (refused) and corrected (flies).
 
 The default run rotates the controllers over the seeds (each seed one
-controller); the slow set flies the full cross, 100 seeds, and the swarm
-scenarios for every seed."""
+controller for hover and steps, another for the two swarm scenarios); the slow
+set flies the full cross, 100 seeds, with the swarm scenarios."""
 
 from dataclasses import replace
 
@@ -31,8 +31,20 @@ NAMES = list(CONTROLLERS)
 SEEDS = range(30)
 
 
-def rotated(seeds):
-    return [(s, NAMES[s % len(NAMES)]) for s in seeds]
+# The PID's open swarm failures (docs/vehicle-family.md: 5.1-6.8% of samples
+# beyond 0.15 m, no flip or contact): strict, so a fix shows as XPASS.
+OPEN_SWARM = {(15, "pid"), (20, "pid"), (25, "pid")}
+
+
+def rotated(seeds, shift=0):
+    """Each seed with one controller, the controllers taken in turn."""
+    return [(s, NAMES[(s + shift) % len(NAMES)]) for s in seeds]
+
+
+def swarm_cases(cases):
+    """`cases` (seed, controller), the open failures marked xfail."""
+    mark = pytest.mark.xfail(strict=True, reason="PID: far share above 5% (open, issue 15)")
+    return [pytest.param(*c, marks=mark) if c in OPEN_SWARM else c for c in cases]
 
 
 @pytest.fixture(scope="module")
@@ -82,13 +94,15 @@ def test_the_settling_bound_is_the_issue_s_where_authority_allows_and_grows_with
 @pytest.mark.parametrize("seed,controller", rotated(SEEDS))
 def test_every_generated_vehicle_hovers_and_steps(seed, controller, folder):
     path = write_vehicle(random_spec(seed), folder)
-    row = single_vehicle(path, controller, paths=seed % 3 == 0)
+    # 1 kHz against 500 Hz on every other seed: every controller in turn.
+    row = single_vehicle(path, controller, paths=seed % 2 == 0)
     assert not failures(row), (random_spec(seed), row)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("controller", NAMES)
-@pytest.mark.parametrize("seed", range(100))
+@pytest.mark.parametrize(
+    "seed,controller", swarm_cases([(s, c) for s in range(100) for c in NAMES])
+)
 def test_every_generated_vehicle_under_every_controller(seed, controller, folder):
     path = write_vehicle(random_spec(seed), folder)
     row = single_vehicle(path, controller)
@@ -96,7 +110,8 @@ def test_every_generated_vehicle_under_every_controller(seed, controller, folder
     assert not failures(row), (random_spec(seed), row)
 
 
-@pytest.mark.parametrize("seed,controller", rotated([3, 4]))
+# Every seed in the swarm, with a controller other than its single-vehicle one.
+@pytest.mark.parametrize("seed,controller", swarm_cases(rotated(SEEDS, shift=1)))
 def test_generated_vehicles_fly_the_swarm_scenarios(seed, controller, folder):
     row = swarm(write_vehicle(random_spec(seed), folder), controller)
     assert not failures(row), (random_spec(seed), row)
