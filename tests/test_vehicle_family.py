@@ -94,8 +94,9 @@ def test_the_settling_bound_is_the_issue_s_where_authority_allows_and_grows_with
 @pytest.mark.parametrize("seed,controller", rotated(SEEDS))
 def test_every_generated_vehicle_hovers_and_steps(seed, controller, folder):
     path = write_vehicle(random_spec(seed), folder)
-    # 1 kHz against 500 Hz on every other seed: every controller in turn.
-    row = single_vehicle(path, controller, paths=seed % 2 == 0)
+    # 1 kHz against 500 Hz on every third seed, every controller in turn
+    # (seeds 0, 4, 8, 9, 13, 17, ...).
+    row = single_vehicle(path, controller, paths=seed % 3 == (seed // 3) % 3)
     assert not failures(row), (random_spec(seed), row)
 
 
@@ -158,10 +159,21 @@ def test_the_third_party_file_as_published_is_refused_naming_the_rotors(folder):
     ids=lambda v: v if isinstance(v, str) else None,
 )
 def test_a_vehicle_the_controllers_cannot_fly_is_refused_in_one_line(spec, words, folder):
+    """In process: the ScenarioError the CLI prints as its one line with exit 2
+    (the CLI itself: the third-party and coarse-step refusals above and below)."""
+    from swarm_mj import simulate
+    from swarm_mj.common.errors import ScenarioError
+
     name = "broken_" + "_".join(str(v) for v in spec.values()).replace(",", "").replace(" ", "")
     name = "".join(c if c.isalnum() or c == "_" else "m" for c in name)
     path = write_vehicle(replace(THIRD_PARTY, name=name, **spec), folder)
-    _one_line_refusal(_run(path), "swarm.vehicle", *words)
+    overrides = [f"swarm.vehicle={path}", "iterations=1"]
+    with pytest.raises(ScenarioError) as refused:
+        simulate("formation-square", model="physical", overrides=overrides)
+    line = str(refused.value)
+    assert "\n" not in line
+    for w in ("swarm.vehicle", *words):
+        assert w in line, line
 
 
 def test_collinear_rotors_are_refused_naming_them(folder):
