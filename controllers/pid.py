@@ -82,7 +82,10 @@ TORQUE_SHARE = 0.8
 # Share of that the attitude loop plans to brake with (the rest is the rate
 # loop's to correct with): see _sqrt_controller.
 BRAKE_SHARE = 0.5
-MIN_LAG = 5.0  # the design lag is at least this many physics steps (no-lag rotors)
+# The design lag is at least this (s): a file of plain motors models no lag,
+# but no propeller changes its thrust much faster; a fixed time, not a number
+# of physics steps, so the gains (and the path flown) do not depend on the step.
+MIN_LAG = 0.02
 
 
 def _place(pattern: np.ndarray, pole_sum: float) -> tuple[np.ndarray, np.ndarray]:
@@ -130,15 +133,17 @@ class PIDGains:
 
 def design_pid(params: VehicleParams, position_rate: float = POSITION_RATE) -> PIDGains:
     """Place the poles of the cascade for the vehicle `params` (from its MJCF)."""
-    tau = max(float(np.max(params.motor_tau)), MIN_LAG * params.timestep)
-    alpha_limit = TORQUE_SHARE * angular_acceleration_authority(params)
-    pole_sum = _attitude_pole_sum(tau, alpha_limit[:2].min())
+    # The pole sum is sized on each axis's authority alone (a tilt step about
+    # one axis, `_attitude_pole_sum`); the rate loop's clip is the joint limit,
+    # which holds when roll, pitch and yaw ask at once.
+    tau, speedup, pole_sum, _ = lateral_design(params)
+    alpha_limit = angular_acceleration_limit(params)
     c, lateral_poles = _place(LATERAL_POLES, pole_sum)
     kdd = tau * c[1] - 1.0
     kr_rp = tau * c[2]
     ka_rp = c[3] / c[2]
     kd_xy, kp_xy = c[4] / c[3], c[5] / c[3]
-    c, vertical_poles = _place(VERTICAL_POLES, LAG_SPEEDUP / tau)
+    c, vertical_poles = _place(VERTICAL_POLES, speedup / tau)
     kdd_z, kd_z, kp_z = tau * c[1] - 1.0, tau * c[2], tau * c[3]
     c, yaw_poles = _place(YAW_POLES, pole_sum)  # the same kdd as roll and pitch
     kr_yaw, ka_yaw = tau * c[2], c[3] / c[2]
@@ -161,13 +166,37 @@ def design_pid(params: VehicleParams, position_rate: float = POSITION_RATE) -> P
     )
 
 
+def lateral_design(params: VehicleParams) -> tuple[float, float, float, np.ndarray]:
+    """The lateral channel's design for the vehicle `params`: the design lag tau
+    (s), the speed-up of the other channels (their pole sum in units of
+    1 / tau), the lateral pole sum (1/s) and the angular acceleration limit
+    (3,) rad/s^2 of each axis alone (TORQUE_SHARE of its authority: the SE(3)
+    law's clip, controllers/se3.py; the PID clips to the joint
+    `angular_acceleration_limit`)."""
+    lag = float(np.max(params.motor_tau))
+    tau = max(lag, MIN_LAG)
+    # The D terms (kdd, kdd_z: the measured accelerations fed back) speed up a
+    # loop beyond its lag's pole sum 1 / tau; rotors faster than the design lag
+    # answer them within one step, which they would then drive at the step
+    # rate (the path would depend on the physics step): such rotors get none.
+    speedup = LAG_SPEEDUP if lag >= MIN_LAG else 1.0
+    alpha_limit = TORQUE_SHARE * angular_acceleration_authority(params)
+    pole_sum = min(_attitude_pole_sum(tau, alpha_limit[:2].min()), speedup / tau)
+    if pole_sum * tau < 1.0:
+        # The rotors' authority allows less than the lag's own pole sum 1 / tau
+        # (kdd >= 0): the loops are designed as for rotors that slow, kdd = 0.
+        tau = 1.0 / pole_sum
+    return tau, speedup, pole_sum, alpha_limit
+
+
 def _attitude_pole_sum(tau: float, alpha_limit: float) -> float:
     """Pole sum (1/s) of the lateral channel: LAG_SPEEDUP / tau, unless that makes
     the attitude loop's natural frequency sqrt(kr ka) so high that the largest
     tilt (`ERROR_LIMITS`) would ask for more angular acceleration than the
-    rotors give (sqrt(kr ka) <= sqrt(alpha_limit / tilt)); never below 1 / tau
-    (kdd >= 0). The Crazyflie keeps 2 / tau; the 1 kg vehicle, with a quarter of
-    its angular authority, gets about 1.3 / tau (at 2 / tau it flipped in the swarm).
+    rotors give (sqrt(kr ka) <= sqrt(alpha_limit / tilt)); below 1 / tau the
+    design lag is raised to match (`design_pid`). The Crazyflie keeps 2 / tau;
+    the 1 kg vehicle, with a quarter of its angular authority, gets about
+    1.3 / tau (at 2 / tau it flipped in the swarm).
     """
     pole_sum = LAG_SPEEDUP / tau
     c, _ = _place(LATERAL_POLES, pole_sum)
@@ -176,7 +205,27 @@ def _attitude_pole_sum(tau: float, alpha_limit: float) -> float:
     allowed = np.sqrt(alpha_limit / tilt)
     if frequency > allowed:
         pole_sum *= (allowed / frequency) ** (2.0 / 3.0)
-    return max(pole_sum, 1.0 / tau)
+    return pole_sum
+
+
+def angular_acceleration_limit(params: VehicleParams) -> np.ndarray:
+    """(3,) rad/s^2 the rate loop may ask about each body axis, chosen jointly
+    so that roll, pitch and yaw all at their limits at once stay within every
+    rotor's margin from hover (the mixer's inverse allocation): roll and pitch
+    share TORQUE_SHARE of the margin, yaw (which the mixer sheds first) the
+    rest. Per axis alone each could take the whole margin; in a diagonal move
+    on an X layout roll and pitch then asked for twice what the rotors give
+    together, the mixer cut both and the attitude loop oscillated."""
+    hover = params.hover_rotor_thrusts
+    margin = np.minimum(hover - params.thrust_min, params.thrust_max - hover)  # (R,) N
+    # Rotor thrust (N) per rad/s^2 about each axis: the inverse allocation's
+    # torque columns times the inertia. Over the margin: the share of each
+    # rotor's margin one rad/s^2 takes.
+    use = np.abs(np.linalg.inv(params.allocation)[:, 1:]) * np.diag(params.inertia)
+    use = use / margin[:, None]
+    roll_pitch = TORQUE_SHARE / use[:, :2].sum(axis=1).max()
+    yaw = (1.0 - TORQUE_SHARE) / use[:, 2].max()
+    return np.array([roll_pitch, roll_pitch, yaw])
 
 
 def angular_acceleration_authority(params: VehicleParams) -> np.ndarray:
@@ -189,6 +238,11 @@ def angular_acceleration_authority(params: VehicleParams) -> np.ndarray:
         np.column_stack([params.rotor_pos[:, 1], params.rotor_pos[:, 0], params.rotor_torque])
     )
     return (margin @ lever) / np.diag(params.inertia)
+
+
+def fastest_pole(gains: PIDGains) -> float:
+    """rad/s: the magnitude of the fastest placed closed-loop pole."""
+    return float(max(np.abs(p).max() for p in gains.poles.values()))
 
 
 def design(model) -> PIDGains:
@@ -298,11 +352,15 @@ def pid_position_loop(s, c, pos, vel, first, work):
     a_z = 0.0 if first else (vel[2] - s.last_vz) / period
     s.last_vz = vel[2]
     acc[2] += c.pid_kdd_z * (ff[2] - a_z)
-    # Bounded tilt: the horizontal part is clipped, the vertical kept.
-    k = row_scale(acc[0], acc[1], 0.0, c.pid_tilt_limit * g)
+    # Bounded tilt: the vertical part is kept (never asking to fall freely or
+    # invert), the horizontal clipped to tilt_limit times the lift that is left
+    # (at most g): the tilt stays within atan(tilt_limit) whatever the vertical
+    # loop asks (as PX4 limits it). A horizontal bound of tilt_limit g alone let
+    # a vehicle braking a climb (lift near 0) ask for up to 83 degrees, and flip.
+    acc[2] = max(acc[2], -0.9 * g)
+    k = row_scale(acc[0], acc[1], 0.0, c.pid_tilt_limit * min(g, acc[2] + g))
     acc[0] *= k
     acc[1] *= k
-    acc[2] = max(acc[2], -0.9 * g)  # never ask to fall freely or invert
     b = (acc[0], acc[1], acc[2] + g)
     norm = math.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2])
     for a in range(3):
