@@ -3,6 +3,13 @@ user class (exit 2, one line), and a user's code that raised during a run (the
 run ends with status `error`)."""
 
 
+def one_line(exc: BaseException) -> str:
+    """'TypeName: message' of an exception, its message on one line (a user's
+    exception may span lines; the CLI's errors are one line)."""
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
 class ScenarioError(ValueError):
     """A scenario file, override or CLI value is invalid. The message is one line."""
 
@@ -21,8 +28,7 @@ class UserCodeError(Exception):
 
     def __init__(self, role: str, name: str, iteration: int, exc: BaseException):
         self.role, self.name, self.iteration = role, name, iteration
-        text = " ".join(str(exc).split()) or "(no message)"
-        self.message = f"{type(exc).__name__}: {text}"
+        self.message = one_line(exc)
         super().__init__(f"{role} {name} raised at iteration {iteration}: {self.message}")
 
     def status(self, completed: int) -> dict:

@@ -9,7 +9,7 @@ import os
 import re
 import sys
 
-from swarm_mj.common.errors import UserClassError
+from swarm_mj.common.errors import UserClassError, one_line
 
 # package.module:ClassName (a dotted path on both sides of the one colon)
 _DOTTED = r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*"
@@ -46,9 +46,9 @@ def import_class(spec: str, where: str) -> type:
                 f"{where}: {spec}: no module named {exc.name!r} in the working folder "
                 f"({cwd}) or the environment"
             ) from None
-        raise UserClassError(f"{where}: {spec}: importing it raised {_one_line(exc)}") from None
+        raise UserClassError(f"{where}: {spec}: importing it raised {one_line(exc)}") from None
     except Exception as exc:  # noqa: BLE001 - the user's module failed to import
-        raise UserClassError(f"{where}: {spec}: importing it raised {_one_line(exc)}") from None
+        raise UserClassError(f"{where}: {spec}: importing it raised {one_line(exc)}") from None
     obj = module
     for part in attr.split("."):
         try:
@@ -60,8 +60,3 @@ def import_class(spec: str, where: str) -> type:
     if not isinstance(obj, type):
         raise UserClassError(f"{where}: {spec}: not a class ({type(obj).__name__})")
     return obj
-
-
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_mj.common.errors import UserClassError, UserCodeError
+from swarm_mj.common.errors import UserClassError, UserCodeError, one_line
 from swarm_mj.planning.interface import StepError
 from swarm_mj.planning.methods import METHODS, method_name
 from swarm_mj.planning.planner import Planner, PlannerStep
@@ -26,10 +26,9 @@ def build_method(scenario: Scenario, given, x0: np.ndarray, rng: np.random.Gener
     try:
         return cls(scenario, x0.copy(), rng, **scenario.planner.params)
     except Exception as exc:  # noqa: BLE001 - the user's constructor failed
-        text = " ".join(str(exc).split())
         raise UserClassError(
             f"{scenario.source}: planner.method: {method_name(cls)}: its constructor raised "
-            f"{type(exc).__name__}" + (f": {text}" if text else "")
+            f"{one_line(exc)}"
         ) from None
 
 

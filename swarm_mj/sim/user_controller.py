@@ -21,18 +21,13 @@ import numpy as np
 from controllers import CONTROLLERS
 from controllers.interface import References, SwarmController, VehicleState
 from controllers.vehicle import VehicleParams
-from swarm_mj.common.errors import UserClassError, UserCodeError
+from swarm_mj.common.errors import UserClassError, UserCodeError, one_line
 from swarm_mj.common.userclass import class_name, import_class
 from swarm_mj.sim.rotors import quat_to_mat
 
 # N: a command this far outside the thrust range is still taken as in it (and
 # clamped by the rotors): rounding in the user's own clip or allocation.
 THRUST_TOLERANCE = 1e-9
-
-
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 def is_user_controller(controller) -> bool:
@@ -83,7 +78,7 @@ class UserController:
             return self.cls(vehicle, n, dt)
         except Exception as exc:  # noqa: BLE001 - the user's constructor, whatever it raises
             raise UserClassError(
-                f"controller {self.name}: ClassName(vehicle, n, dt) raised {_one_line(exc)}"
+                f"controller {self.name}: ClassName(vehicle, n, dt) raised {one_line(exc)}"
             ) from None
 
 
