@@ -35,7 +35,7 @@ import numpy as np
 
 from controllers.compiled import WORK_COLUMNS, WORK_ROWS, decorators
 from controllers.reference import STATE as REFERENCE_STATE
-from controllers.rows import clip, row_scale
+from controllers.rows import body_torque, clip, row_scale
 from controllers.vehicle import VehicleParams, vehicle_params
 
 compiled, inlined = decorators(__file__)
@@ -429,18 +429,8 @@ def pid_update(s, c, pos, rot, vel, rate, run_position, first, out, work):
         value = c.pid_kr[a] * (rate_cmd - rate[a]) - c.pid_kdd * (rate[a] - last) / c.pid_dt
         alpha[a] = clip(value, -c.pid_alpha[a], c.pid_alpha[a])
         s.last_rate[a] = rate[a]
-    jw = work[13]
-    ja = work[14]
-    for a in range(3):
-        jw[a] = 0.0
-        ja[a] = 0.0
-        for b in range(3):
-            jw[a] += c.pid_inertia[a, b] * rate[b]
-            ja[a] += c.pid_inertia[a, b] * alpha[b]
     out[0] = max(thrust, 0.0)
-    out[1] = ja[0] + (rate[1] * jw[2] - rate[2] * jw[1])
-    out[2] = ja[1] + (rate[2] * jw[0] - rate[0] * jw[2])
-    out[3] = ja[2] + (rate[0] * jw[1] - rate[1] * jw[0])
+    body_torque(c.pid_inertia, rate, alpha, out, work[13], work[14])
 
 
 @compiled

@@ -1,6 +1,7 @@
 """Row-wise helpers shared by the control laws: the norm clip of a vector,
-the clip of a number, a body's vertical; compiled (controllers/compiled.py),
-with the numpy forms over (N, k) arrays running the same functions."""
+the clip of a number, a body's vertical, Euler's rigid-body torque; compiled
+(controllers/compiled.py), with the numpy forms over (N, k) arrays running the
+same functions."""
 
 from __future__ import annotations
 
@@ -70,3 +71,19 @@ def body_z_up(quat_wxyz: np.ndarray) -> np.ndarray:
     out = np.empty(len(q))
     _z_ups(q, out)
     return out
+
+
+@inlined
+def body_torque(inertia, rate, alpha, out, jw, ja):
+    """Euler's equation, tau = J alpha + w x (J w), into out[1:4] (body frame):
+    the torque that gives angular acceleration `alpha` at body rate `rate`;
+    jw and ja: scratch rows of 3."""
+    for a in range(3):
+        jw[a] = 0.0
+        ja[a] = 0.0
+        for b in range(3):
+            jw[a] += inertia[a, b] * rate[b]
+            ja[a] += inertia[a, b] * alpha[b]
+    out[1] = ja[0] + (rate[1] * jw[2] - rate[2] * jw[1])
+    out[2] = ja[1] + (rate[2] * jw[0] - rate[0] * jw[2])
+    out[3] = ja[2] + (rate[0] * jw[1] - rate[1] * jw[0])

@@ -69,7 +69,7 @@ from controllers.pid import (
     lateral_design,
 )
 from controllers.reference import STATE as REFERENCE_STATE
-from controllers.rows import row_scale
+from controllers.rows import body_torque, row_scale
 from controllers.vehicle import VehicleParams, vehicle_params
 
 compiled, inlined = decorators(__file__)
@@ -323,17 +323,8 @@ def se3_law(s, c, pos, rot, vel, rate, first, out, work):
     # and a law that keeps asking for more than it gets loses its damping.
     for a in range(3):
         alpha[a] = min(max(alpha[a], -c.se3_alpha[a]), c.se3_alpha[a])
-    jw, ja = work[8], work[10]
-    for a in range(3):
-        jw[a] = 0.0
-        ja[a] = 0.0
-        for b in range(3):
-            jw[a] += c.se3_inertia[a, b] * rate[b]
-            ja[a] += c.se3_inertia[a, b] * alpha[b]
     out[0] = thrust
-    out[1] = ja[0] + (rate[1] * jw[2] - rate[2] * jw[1])
-    out[2] = ja[1] + (rate[2] * jw[0] - rate[0] * jw[2])
-    out[3] = ja[2] + (rate[0] * jw[1] - rate[1] * jw[0])
+    body_torque(c.se3_inertia, rate, alpha, out, work[8], work[10])
     # The rotors' thrust loop: the wrench asked for, plus kappa times what the
     # lagged rotors still lack of it (their present thrusts' wrench).
     now = work[8]
