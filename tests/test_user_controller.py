@@ -6,6 +6,7 @@ keeps what it completed."""
 
 import json
 import re
+import sys
 from pathlib import Path
 
 import mujoco
@@ -110,8 +111,10 @@ def folder(tmp_path_factory):
 
 @pytest.fixture
 def here(folder, monkeypatch):
-    """The test's working folder is the one holding the user's module."""
+    """The test's working folder is the one holding the user's module; the
+    importer puts it on sys.path, which is restored after the test."""
     monkeypatch.chdir(folder)
+    monkeypatch.setattr(sys, "path", list(sys.path))
     return folder
 
 

@@ -7,6 +7,7 @@ error and keeps what it completed."""
 
 import itertools
 import json
+import sys
 import uuid
 
 import numpy as np
@@ -133,6 +134,7 @@ def user(tmp_path, monkeypatch):
     module = f"user_planners_{uuid.uuid4().hex[:8]}"
     (tmp_path / f"{module}.py").write_text(PLANNERS)
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "path", list(sys.path))  # the importer adds the folder
     counter = itertools.count()
 
     def write(cls: str, iterations: int = 30, params: dict | None = None, extra: str = "") -> str:
