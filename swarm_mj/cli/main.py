@@ -314,7 +314,12 @@ def _show(args) -> int:
 
         print(annotated(scenario), end="")
     else:
-        print(json.dumps(scenario.to_dict(), indent=2))
+        from swarm_mj.scenario.reference import generated_obstacles
+
+        shown = scenario.to_dict()
+        if scenario.obstacle_fields:  # shown, not input: the fields make them
+            shown["generated_obstacles"] = generated_obstacles(scenario)
+        print(json.dumps(shown, indent=2))
     return 0
 
 

@@ -64,7 +64,7 @@ def plot_trajectories(result: Result, path: str | Path, *, title: str | None = N
     if s.swarm.formation != "none" and s.agents >= 3:
         outline = _formation_outline(pos[-1, traj["active"][-1]], traj["slots"])
         ax.add_collection3d(Poly3DCollection([outline], alpha=0.25, facecolor="lightcoral"))
-    _draw_obstacles(ax, s.obstacles)
+    _draw_obstacles(ax, s.all_obstacles)
     _equal_axes(ax, pos.reshape(-1, 3))
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -141,7 +141,7 @@ def plot_compare_trajectories(
     if s.swarm.formation != "none" and s.agents >= 3:
         outline = _formation_outline(traj["positions"][-1, traj["active"][-1]], traj["slots"])
         ax.add_collection3d(Poly3DCollection([outline], alpha=0.25, facecolor="lightcoral"))
-    _draw_obstacles(ax, s.obstacles)
+    _draw_obstacles(ax, s.all_obstacles)
     _equal_axes(ax, np.concatenate(pts))
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")

@@ -284,7 +284,7 @@ def _plan(scenario: Scenario, trajectory: dict, options: VideoOptions, label: st
         options=options,
         vehicle=str(vehicle_path(scenario.swarm.vehicle)),
         start=positions[0],
-        obstacles=tuple(scenario.obstacles),
+        obstacles=tuple(scenario.all_obstacles),
         comm_range=scenario.swarm.comm_range,
         links=delivered_links(trajectory, scenario.swarm.comm_range),
         times=times,

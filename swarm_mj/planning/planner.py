@@ -65,7 +65,7 @@ def speed_bound(scenario: Scenario) -> float | None:
 def obstacle_set(scenario: Scenario, *, known_only: bool = True) -> ObstacleSet:
     """Array form of the scenario's obstacles: those the planner knows, or all
     (`known_only=False`: what the physics and the collision count see)."""
-    obstacles = [o for o in scenario.obstacles if o.known or not known_only]
+    obstacles = [o for o in scenario.all_obstacles if o.known or not known_only]
     boxes = [o for o in obstacles if o.kind == "box"]
     cyls = [o for o in obstacles if o.kind == "cylinder"]
     return ObstacleSet(

@@ -80,6 +80,7 @@ def check_scenario(s: Scenario, label: str, *, imports: bool = True) -> None:
     if sw.formation not in ("none", "offsets") or sw.offsets is not None:
         _check_formation_graph(s, label)
     _check_faults(s, label)
+    _check_fields(s, label)
 
 
 def _check_method(s: Scenario, label: str, imports: bool) -> None:
@@ -124,6 +125,15 @@ def _check_formation_graph(s: Scenario, label: str) -> None:
             f"{sw.comm_range:g} m: the {sw.formation} formation of {sw.agents} agents "
             f"(spacing {sw.spacing:g} m) would not be one connected graph",
         )
+
+
+def _check_fields(s: Scenario, label: str) -> None:
+    """Each pillar field sets one of count and density; every field can be built
+    (generating them raises the one-line reason: swarm_mj/scenario/fields.py)."""
+    for i, f in enumerate(s.obstacle_fields):
+        if f.kind == "pillars" and (f.count is None) == (f.density is None):
+            _fail(label, f"obstacle_fields[{i}]", "set one of count and density")
+    s.all_obstacles  # noqa: B018 (generated once here, cached on the scenario)
 
 
 def _check_faults(s: Scenario, label: str) -> None:

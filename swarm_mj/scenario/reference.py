@@ -133,7 +133,26 @@ def annotated(scenario: Scenario) -> str:
     doc as a comment; unset fields and fields not used are commented out."""
     out = [f"# {scenario.source}"] if scenario.source else []
     _annotate(out, scenario, "", array=False)
+    out += generated_lines(scenario)
     return "\n".join(out).strip() + "\n"
+
+
+def generated_obstacles(scenario: Scenario) -> list[dict[str, Any]]:
+    """The obstacles of `obstacle_fields` as resolved tables (what `show` prints)."""
+    return [o.to_dict() for o in scenario.all_obstacles[len(scenario.obstacles) :]]
+
+
+def generated_lines(scenario: Scenario) -> list[str]:
+    """`generated_obstacles` as commented TOML: they are shown, and the file
+    still loads back (the fields regenerate them)."""
+    made = generated_obstacles(scenario)
+    if not made:
+        return []
+    out = ["", f"# The {len(made)} obstacles of obstacle_fields (seed {scenario.seed}):"]
+    for o in made:
+        keys = ", ".join(f"{k} = {_toml(v)}" for k, v in o.items() if v is not None)
+        out.append(f"# [[obstacles]] {keys}")
+    return out
 
 
 def _annotate(out: list[str], table: Any, path: str, *, array: bool) -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -21,11 +22,13 @@ from swarm_mj.common.userclass import is_class_name
 from swarm_mj.planning.formations import PATTERNS
 from swarm_mj.planning.methods import METHODS as PLANNER_METHODS
 from swarm_mj.planning.trajectories import TRAJECTORIES
+from swarm_mj.scenario.fields import generate_fields
 
 MISSIONS = ("formation", "aggregation", "tracking", "goal")
 MAX_AGENTS = 2048  # the planner holds (N, N, 3) arrays; beyond this they outgrow memory
 METHODS = tuple(PLANNER_METHODS)  # the registry's names (swarm_mj/planning/methods.py)
 OBSTACLE_KINDS = ("box", "cylinder")
+FIELD_KINDS = ("pillars", "wall", "maze")  # generated obstacles (swarm_mj/scenario/fields.py)
 
 Vec3 = tuple[float, float, float]
 
@@ -41,7 +44,7 @@ class Spec:
     """What one field accepts, and what the reference page says of it."""
 
     # integer, number, boolean, string, choice, method, params, vec3, positions,
-    # start, box, table, tables
+    # start, box, interval, numbers, table, tables
     kind: str
     doc: str
     unit: str = ""
@@ -83,6 +86,8 @@ class Spec:
             parts += [f">= {self.lo:g}"] if self.lo is not None else []
             parts += [f"<= {self.hi:g}"] if self.hi is not None else []
             return ", ".join(parts)
+        if self.kind in ("interval", "numbers"):
+            return "each > 0" if self.positive else ""
         if self.kind in ("vec3", "positions", "start", "box"):
             each = "each > 0, " if self.positive else ""
             return f"{each}each within +-{self.bound:g}"
@@ -101,6 +106,8 @@ _TYPES = {
     "positions": "list of [x, y, z]",
     "start": '"random" or list of [x, y, z]',
     "box": "[[x, y, z], [x, y, z]]",
+    "interval": "[low, high]",
+    "numbers": "list of numbers",
 }
 
 
@@ -155,6 +162,14 @@ def start_positions(default: Any = "random", **spec):
 
 def corners(default: Any, **spec):
     return _field(default, Spec("box", **spec))
+
+
+def interval(default: Any = None, *, positive: bool = False, **spec):
+    return _field(default, Spec("interval", positive=positive, **spec))
+
+
+def numbers(default: Any = None, *, positive: bool = False, **spec):
+    return _field(default, Spec("numbers", positive=positive, **spec))
 
 
 def table(cls: type, default: Any = None, **spec):
@@ -407,6 +422,110 @@ class Obstacle:
         "sees but the planner does not",
     )
 
+    def to_dict(self) -> dict[str, Any]:
+        return _resolved(self)
+
+
+_PILLARS, _WALL, _MAZE = ("kind", ("pillars",)), ("kind", ("wall",)), ("kind", ("maze",))
+
+
+@dataclass(frozen=True)
+class ObstacleField:
+    """One [[obstacle_fields]] table: obstacles generated from the scenario's
+    seed (swarm_mj/scenario/fields.py). Walls and mazes are axis-aligned boxes,
+    pillars upright cylinders."""
+
+    kind: str = choice(FIELD_KINDS, doc="what is generated")
+    region: tuple[Vec3, Vec3] | None = corners(
+        None,
+        unit="m",
+        doc="low and high corners: the pillars stand inside it, from its floor to its top",
+        when=_PILLARS,
+        required_for=("pillars",),
+    )
+    count: int | None = integer(
+        None, lo=1, hi=100_000, doc="pillars (or set density)", when=_PILLARS
+    )
+    density: float | None = real(
+        None,
+        positive=True,
+        hi=100.0,
+        unit="1/m^2",
+        doc="pillars per m^2 of the region's floor",
+        when=_PILLARS,
+    )
+    radius: tuple[float, float] | None = interval(
+        None,
+        positive=True,
+        unit="m",
+        doc="pillar radii, drawn uniformly",
+        when=_PILLARS,
+        required_for=("pillars",),
+    )
+    min_gap: float | None = real(
+        None,
+        positive=True,
+        hi=1e4,
+        unit="m",
+        doc="between pillar surfaces (default: 2 x swarm.safety_distance, the narrowest "
+        "passage the safety filter lets a vehicle through)",
+        when=_PILLARS,
+    )
+    center: Vec3 | None = vec3(
+        unit="m", doc="the wall's centre", when=_WALL, required_for=("wall",)
+    )
+    along: str | None = choice(("x", "y"), "y", doc="the axis the wall runs along", when=_WALL)
+    length: float | None = real(
+        None,
+        positive=True,
+        hi=1e5,
+        unit="m",
+        doc="of the wall",
+        when=_WALL,
+        required_for=("wall",),
+    )
+    thickness: float | None = real(
+        0.2, positive=True, hi=1e4, unit="m", doc="of the wall", when=_WALL
+    )
+    gaps: tuple[float, ...] | None = numbers(
+        None,
+        positive=True,
+        unit="m",
+        doc="the widths of the wall's openings",
+        when=_WALL,
+        required_for=("wall",),
+    )
+    gap_centers: tuple[float, ...] | None = numbers(
+        None,
+        unit="m",
+        doc="each opening's centre along the wall, from its centre (default: evenly spaced)",
+        when=_WALL,
+    )
+    grid: str | None = text(
+        None,
+        doc="rows of '#' (a box) and '.' (free), the first row at the highest y; "
+        "columns run along x",
+        when=_MAZE,
+        required_for=("maze",),
+    )
+    origin: Vec3 | None = vec3(
+        unit="m",
+        doc="the grid's corner at the lowest x and y, on its floor",
+        when=_MAZE,
+        required_for=("maze",),
+    )
+    cell: float | None = real(
+        1.0, positive=True, hi=1e4, unit="m", doc="edge of a grid cell", when=_MAZE
+    )
+    height: float | None = real(
+        3.0,
+        positive=True,
+        hi=1e5,
+        unit="m",
+        doc="of the wall or maze",
+        when=("kind", ("wall", "maze")),
+    )
+
 
 @dataclass(frozen=True)
 class PhysicsSpec:
@@ -501,6 +620,9 @@ class Scenario:
     mission: MissionSpec = table(MissionSpec, doc="what the swarm does")
     planner: PlannerSpec = table(PlannerSpec, doc="the formation planner")
     obstacles: tuple[Obstacle, ...] = tables(Obstacle, doc="boxes and cylinders")
+    obstacle_fields: tuple[ObstacleField, ...] = tables(
+        ObstacleField, doc="generated obstacles: pillar forests, walls with gaps, box mazes"
+    )
     physics: PhysicsSpec = table(PhysicsSpec, doc="the physical model")
     faults: FaultSpec = table(FaultSpec, doc="injected faults")
     source: str = ""  # where it was loaded from (not part of the physics; not input)
@@ -513,6 +635,12 @@ class Scenario:
         """The fully resolved scenario, JSON-ready (tuples become lists); keys
         the scenario does not use (see `Spec.when`) are null, so the dict loads back."""
         return _resolved(self)
+
+    @functools.cached_property
+    def all_obstacles(self) -> tuple[Obstacle, ...]:
+        """The listed obstacles, then those of `obstacle_fields`, generated from
+        `seed` (each field its own stream: swarm_mj/scenario/fields.py)."""
+        return self.obstacles + tuple(Obstacle(**o) for o in generate_fields(self))
 
     def replace(self, **changes: Any) -> Scenario:
         return dataclasses.replace(self, **changes)
@@ -700,6 +828,26 @@ def _box(spec: Spec, v: Any) -> tuple[Vec3, Vec3]:
     return (lo, hi)
 
 
+def _interval(spec: Spec, v: Any) -> tuple[float, float]:
+    if not isinstance(v, (list, tuple)) or len(v) != 2:
+        raise ValueError(f"expected [low, high], got {show_value(v)}")
+    lo, hi = (_number(x, integer=False) for x in v)
+    if spec.positive and lo <= 0:
+        raise ValueError(f"must be > 0, got {lo:g}")
+    if hi < lo:
+        raise ValueError(f"high {hi:g} is below low {lo:g}")
+    return (lo, hi)
+
+
+def _numbers(spec: Spec, v: Any) -> tuple[float, ...]:
+    if not isinstance(v, (list, tuple)) or not v:
+        raise ValueError(f"expected a list of numbers, got {show_value(v)}")
+    out = tuple(_number(x, integer=False) for x in v)
+    if spec.positive and min(out) <= 0:
+        raise ValueError(f"every number must be > 0, got {list(out)}")
+    return out
+
+
 _PARSERS = {
     "integer": _integer,
     "number": _real,
@@ -712,4 +860,6 @@ _PARSERS = {
     "positions": _positions,
     "start": _start,
     "box": _box,
+    "interval": _interval,
+    "numbers": _numbers,
 }

@@ -243,7 +243,8 @@ class _Flight:
         timestep = scenario.physics.timestep  # whatever the file declares (issue 15)
         # The controllers are designed for the step they run at.
         self.vehicle.opt.timestep = timestep
-        self.scene = build_swarm_scene(path, x0, scenario.obstacles, visual=False)  # see its doc
+        # visual=False: see its doc.
+        self.scene = build_swarm_scene(path, x0, scenario.all_obstacles, visual=False)
         self.model = self.scene.model
         self.model.opt.timestep = timestep
         self.data = mujoco.MjData(self.model)

@@ -95,7 +95,7 @@ def _dart_throw(rng, n, lo, hi, min_gap, obstacles, clearance) -> np.ndarray | N
 
 def _obstacle_index(scenario: Scenario, column: int) -> int:
     """Map a column of `nearest_points` (boxes first) back to the scenario's list."""
-    order = [i for i, o in enumerate(scenario.obstacles) if o.kind == "box"] + [
-        i for i, o in enumerate(scenario.obstacles) if o.kind == "cylinder"
+    order = [i for i, o in enumerate(scenario.all_obstacles) if o.kind == "box"] + [
+        i for i, o in enumerate(scenario.all_obstacles) if o.kind == "cylinder"
     ]
     return order[column]

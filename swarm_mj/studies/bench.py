@@ -92,7 +92,7 @@ def bare_steps_per_second(scenario: Scenario, seconds: float) -> float:
     path = vehicle_path(scenario.swarm.vehicle)
     params = load_vehicle(path)
     start = np.asarray(scenario.swarm.start)
-    scene = build_swarm_scene(path, start, scenario.obstacles, visual=False)  # as flown
+    scene = build_swarm_scene(path, start, scenario.all_obstacles, visual=False)  # as flown
     data = mujoco.MjData(scene.model)
     data.xfrc_applied[scene.body_ids, 2] = params.hover_thrust
     steps = max(1, round(seconds / scene.model.opt.timestep))
