@@ -202,3 +202,19 @@ def test_the_example_flies_through_its_fields_to_the_goal():
     assert m["formation_error_final"] < 0.05
     assert not any(m["collisions"][k] for k in ("agent_agent", "agent_obstacle", "ground"))
     assert m["min_obstacle_clearance"] >= r.scenario.swarm.safety_distance - 1e-6
+
+
+@pytest.mark.parametrize("seed", [2, 12])
+def test_an_agent_still_behind_a_wall_is_not_released_from_the_file_at_the_goal(seed):
+    """Issue 16's deadlock at the goal: the leader parked 2.5 m past the wall,
+    the single file dissolved, and a follower still behind the wall flew
+    into its face and stayed there (formation error 0.66 for good, status ok).
+    Agents now leave the file one by one as their straight way to their slot
+    clears (4 agents, the example's fields; seeds 2 and 12 were the two of 20
+    that ended so)."""
+    example = str(EXAMPLES / "obstacle-fields.toml")
+    r = swarm_mj.simulate(example, seed=seed, overrides={"swarm.agents": 4})
+    m = r.metrics
+    assert m["goal_reached"] and m["formation_error_final"] < 0.05
+    assert not any(m["collisions"][k] for k in ("agent_agent", "agent_obstacle", "ground"))
+    assert not r.trajectory["single_file"][-1]

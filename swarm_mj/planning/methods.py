@@ -27,6 +27,11 @@ if TYPE_CHECKING:
     from swarm_mj.scenario import Scenario
 
 
+# Points checked along each agent's way to its slot (`Method._ways_clear`):
+# 0.2 m apart over a 10 m way, finer than the thinnest generated wall.
+_WAY_SAMPLES = 50
+
+
 class Method(SwarmPlanner):
     """A built-in formation law, built once per run like any planner.
 
@@ -115,10 +120,16 @@ class Method(SwarmPlanner):
             return obs.slots
         dist = obs.obstacle_distance.min(axis=1, initial=np.inf)[self.active]  # to the nearest
         near = dist.size and float(dist.min()) < pl.reshape_range
-        # A leader parked at its target with the pattern's slots clear: the file
-        # may dissolve even with obstacles near (else it would stay for good
-        # when the target is less than a file's length past them).
-        if near and not (self._parked(x, target) and self._pattern_clear(target, obs)):
+        # A leader parked at its target with the pattern's slots clear: each
+        # agent whose straight way to its slot is clear leaves the file for its
+        # slot, the others move up the trail behind the leader, and the file
+        # dissolves once every way is clear (else it would stay for good when
+        # the target is less than a file's length past the obstacles; released
+        # all at once, an agent still behind a wall flew into its face and
+        # stayed there).
+        arrived = self._parked(x, target) and self._pattern_clear(target, obs)
+        released = self._ways_clear(x, target, obs) if arrived else np.zeros(self.n, bool)
+        if near and not released[self.active].all():
             self.clear_for = 0
             if not self.single_file or self.file_order[0] != self.leader:
                 self._start_file(x)
@@ -129,9 +140,11 @@ class Method(SwarmPlanner):
         if not self.single_file:
             return obs.slots
         self.trail.append(target.copy())
-        slots = np.zeros((self.n, 3))
-        ranks = np.arange(self.file_order.size) * self.scenario.swarm.spacing
-        slots[self.file_order] = _along_trail(np.asarray(self.trail), ranks, self.file_heading)
+        slots = target + (obs.slots - obs.slots[self.leader])  # the nominal pattern
+        released[self.leader] = False  # it heads the file
+        order = self.file_order[~released[self.file_order]]
+        ranks = np.arange(order.size) * self.scenario.swarm.spacing
+        slots[order] = _along_trail(np.asarray(self.trail), ranks, self.file_heading)
         return slots
 
     def _parked(self, x: np.ndarray, target: np.ndarray) -> bool:
@@ -142,6 +155,16 @@ class Method(SwarmPlanner):
         slots = target + (obs.slots - obs.slots[self.leader])
         _, d_slots = nearest_points(slots[self.active], obs.obstacles)
         return bool(d_slots.min() >= self.eps_obstacle)
+
+    def _ways_clear(self, x: np.ndarray, target: np.ndarray, obs: Observation) -> np.ndarray:
+        """(N,) bool: the agent's straight segment to its slot of the nominal
+        pattern on the leader's target keeps the safety distance from obstacles."""
+        slots = target + (obs.slots - obs.slots[self.leader])
+        u = np.linspace(0.0, 1.0, _WAY_SAMPLES)[:, None, None]
+        points = (x + u * (slots - x)).reshape(-1, 3)  # (S * N, 3)
+        _, d = nearest_points(points, obs.obstacles)
+        closest = d.min(axis=1, initial=np.inf).reshape(_WAY_SAMPLES, self.n).min(axis=0)
+        return closest >= self.scenario.swarm.safety_distance
 
     def _start_file(self, x: np.ndarray) -> None:
         behind = -(x - x[self.leader]) @ self.heading

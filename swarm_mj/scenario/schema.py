@@ -59,6 +59,9 @@ class Spec:
     # it is an error (it would be silently ignored). Required for `required_for`.
     when: tuple[str, tuple[str, ...]] | None = None
     required_for: tuple[str, ...] = ()
+    # Left out of the resolved scenario when empty, so the records of runs from
+    # before the key existed stay as they were (it loads back as its default).
+    omit_empty: bool = False
 
     def parse(self, value: Any) -> Any:
         """The checked value of a raw (TOML) one; ValueError with a short reason."""
@@ -145,7 +148,8 @@ def method_name(options: tuple[str, ...], default: str, **spec):
 
 def params(**spec):
     """A table of any keys, passed through (to a user's class); {} by default."""
-    return dataclasses.field(default_factory=dict, metadata={SCHEMA: Spec("params", **spec)})
+    spec = Spec("params", omit_empty=True, **spec)
+    return dataclasses.field(default_factory=dict, metadata={SCHEMA: spec})
 
 
 def vec3(default: Any = None, *, positive: bool = False, bound: float = 1e6, **spec):
@@ -621,7 +625,9 @@ class Scenario:
     planner: PlannerSpec = table(PlannerSpec, doc="the formation planner")
     obstacles: tuple[Obstacle, ...] = tables(Obstacle, doc="boxes and cylinders")
     obstacle_fields: tuple[ObstacleField, ...] = tables(
-        ObstacleField, doc="generated obstacles: pillar forests, walls with gaps, box mazes"
+        ObstacleField,
+        doc="generated obstacles: pillar forests, walls with gaps, box mazes",
+        omit_empty=True,
     )
     physics: PhysicsSpec = table(PhysicsSpec, doc="the physical model")
     faults: FaultSpec = table(FaultSpec, doc="injected faults")
@@ -658,9 +664,9 @@ def used(cls: type, name: str, values: Mapping[str, Any]) -> bool:
     return value in allowed and used(cls, other, values)
 
 
-def _is_params(cls: type, name: str) -> bool:
+def _omit_empty(cls: type, name: str) -> bool:
     spec = _spec_of(cls, name)
-    return spec is not None and spec.kind == "params"
+    return spec is not None and spec.omit_empty
 
 
 def _spec_of(cls: type, name: str) -> Spec | None:
@@ -675,9 +681,7 @@ def _resolved(value: Any) -> Any:
     if dataclasses.is_dataclass(value):
         values = {f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
         cls = type(value)
-        # An empty planner.params is left out: the resolved scenarios of runs
-        # before it existed stay as they were (it loads back as its default).
-        values = {k: v for k, v in values.items() if v or not _is_params(cls, k)}
+        values = {k: v for k, v in values.items() if v or not _omit_empty(cls, k)}
         return {k: _resolved(v) if used(cls, k, values) else None for k, v in values.items()}
     if isinstance(value, (list, tuple)):
         return [_resolved(v) for v in value]
