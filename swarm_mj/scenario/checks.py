@@ -59,6 +59,13 @@ def check_scenario(s: Scenario, label: str, *, imports: bool = True) -> None:
         point = getattr(ms, key)
         if point is not None and point[2] <= 0.0:
             _fail(label, f"mission.{key}", f"z = {point[2]:g} m is not above the floor (z = 0)")
+    if ms.kind != "tracking" and 0.0 < ms.stall_time < pl.dt:
+        _fail(
+            label,
+            "mission.stall_time",
+            f"{ms.stall_time:g} s is shorter than one planner iteration "
+            f"(planner.dt = {pl.dt:g} s); 0 turns the stall check off",
+        )
     if pl.feedforward >= 1.0:
         _fail(
             label,

@@ -293,6 +293,15 @@ class MissionSpec:
         unit="m",
         doc="arrival: every agent within it of the leader's target",
     )
+    stall_time: float = real(
+        20.0,
+        lo=0.0,
+        hi=1e7,
+        unit="s",
+        doc="planner time without progress to the goal or the formation after which "
+        "the run ends with status `stalled` (docs/metrics.md); 0 = never",
+        when=("kind", ("formation", "aggregation", "goal")),
+    )
 
 
 @dataclass(frozen=True)

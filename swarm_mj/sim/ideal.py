@@ -11,6 +11,7 @@ from swarm_mj.scenario import Scenario
 from swarm_mj.sim.faults import Sensor
 from swarm_mj.sim.planners import new_planner, plan
 from swarm_mj.sim.record import IterationRecord
+from swarm_mj.sim.stall import StallWatch
 from swarm_mj.sim.streams import STREAM_NOISE
 
 
@@ -33,6 +34,7 @@ def run_ideal(scenario: Scenario, x0: np.ndarray, streams, bar, method=None):
         rng=streams[STREAM_NOISE],
     )
     status: dict[str, Any] = {"status": "ok"}
+    watch = StallWatch.of(scenario, planner)
     done = 0
     try:
         for k in range(scenario.iterations):
@@ -43,6 +45,10 @@ def run_ideal(scenario: Scenario, x0: np.ndarray, streams, bar, method=None):
             record.step(k, out)
             record.reached(k, out.positions, planner.active)
             done = k + 1
+            stalled = None if watch is None else watch.update(done, out.positions)
+            if stalled is not None:
+                status = stalled
+                break
     except KeyboardInterrupt:
         status = {"status": "interrupted", "iterations_completed": done}
     except UserCodeError as exc:  # the user's planner raised: keep what it completed

@@ -44,6 +44,35 @@ def formation_error(positions: np.ndarray, desired: np.ndarray, active: np.ndarr
     return out
 
 
+def slot_residuals(positions: np.ndarray, slots: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """(N,) m: each active agent's distance from its slot in the pattern `slots`
+    (N, 3) fitted to the active `positions` (N, 3) by the best translation and
+    orthogonal map (least squares, Procrustes); 0 for inactive agents. Like
+    the formation error it ignores where the swarm is, how it is turned and
+    mirrored, and is zero exactly when the formation error is; unlike it,
+    it costs O(N)."""
+    out = np.zeros(positions.shape[0])
+    idx = np.flatnonzero(active)
+    if idx.size < 2:
+        return out
+    a = slots[idx] - slots[idx].mean(axis=0)
+    b = positions[idx] - positions[idx].mean(axis=0)
+    u, _, vt = np.linalg.svd(a.T @ b)  # min ||a R - b|| over orthogonal R: R = u vt
+    out[idx] = np.linalg.norm(b - a @ (u @ vt), axis=1)
+    return out
+
+
+def agent_formation_errors(x: np.ndarray, desired: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """(N,): each active agent's share of `formation_error` at one sample: the mean
+    over its active partners j of | ||x_i - x_j|| - d_ij | / d_ij (0 for an
+    inactive agent or one without partners). x (N, 3) m, desired (N, N) m,
+    active (N,) bool. O(N^2): for a report, not a loop."""
+    pairs = active[:, None] & active[None, :] & (desired > 0)
+    rel = np.abs(_distances(x[None])[0] - desired) / np.where(desired > 0, desired, 1.0)
+    count = pairs.sum(axis=1)
+    return np.where(count > 0, (rel * pairs).sum(axis=1) / np.maximum(count, 1), 0.0)
+
+
 def convergence_iteration(error: np.ndarray, threshold: float = CONVERGED) -> int | None:
     """First index from which `error` stays below `threshold`; None if never."""
     above = np.flatnonzero(error >= threshold)

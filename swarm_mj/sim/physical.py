@@ -31,6 +31,7 @@ from swarm_mj.sim.faults import Sensor, Wind
 from swarm_mj.sim.kernels import FLIPPED, OK, UNSTABLE, FlightLoop
 from swarm_mj.sim.planners import new_planner, plan
 from swarm_mj.sim.record import IterationRecord
+from swarm_mj.sim.stall import StallWatch
 from swarm_mj.sim.streams import STREAM_NOISE, STREAM_WIND
 from swarm_mj.sim.user_controller import UserControl, UserController, is_user_controller
 
@@ -206,6 +207,7 @@ class _Flight:
         self._build_sensing(streams)
         n = self.n
         self.planner = new_planner(scenario, x0, streams, method)
+        self.watch = StallWatch.of(scenario, self.planner)
         self.record_every = max(1, round(1.0 / (RECORD_HZ * self.dt)))
         self.record = IterationRecord(scenario.iterations, n, scenario.planner.dt, self.position)
         # (qpos, time, tracking error) at RECORD_HZ, one tuple per sample: one
@@ -364,6 +366,8 @@ class _Flight:
                     self.contacts.checkpoint(),
                     self.status,
                 )
+                if self._stalled():
+                    break
         except KeyboardInterrupt:
             self._interrupted()
         except UserCodeError as exc:  # a user's planner or controller raised
@@ -488,6 +492,18 @@ class _Flight:
         # record; `status` says what happened.
         self.record.hold(k)
         self.done = self.scenario.iterations
+        return True
+
+    def _stalled(self) -> bool:
+        """True if the run has made no progress for `mission.stall_time`: the
+        status says so (an earlier vehicle failure kept as `first_failure`);
+        the record ends at the last iteration flown."""
+        stalled = None if self.watch is None else self.watch.update(self.done, self.position)
+        if stalled is None:
+            return False
+        if self.status["status"] != "ok":
+            stalled["first_failure"] = self.status
+        self.status = stalled
         return True
 
     def _interrupted(self, error: UserCodeError | None = None) -> None:

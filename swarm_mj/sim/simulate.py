@@ -20,6 +20,7 @@ from swarm_mj.scenario.vehicle_size import vehicle_radius as read_vehicle_radius
 from swarm_mj.sim import metrics as m
 from swarm_mj.sim.models import MODELS  # noqa: F401  (re-exported: `choices=MODELS`)
 from swarm_mj.sim.models import model as get_model
+from swarm_mj.sim.stall import arrival_radius
 from swarm_mj.sim.start import initial_positions
 from swarm_mj.sim.streams import STREAM_START, random_streams
 
@@ -218,17 +219,6 @@ def final_target(scenario: Scenario, planner: Planner) -> np.ndarray:
     return np.asarray(ms.goal, float) + planner.offset
 
 
-def arrival_radius(scenario: Scenario, slots: np.ndarray, leader: int) -> float:
-    """m: `mission.radius`, or the pattern's reach from the leader's slot plus one
-    spacing (aggregation: the communication range)."""
-    ms, sw = scenario.mission, scenario.swarm
-    if ms.radius is not None:
-        return ms.radius
-    if sw.formation == "none":
-        return sw.comm_range
-    return float(np.linalg.norm(slots - slots[leader], axis=1).max() + sw.spacing)
-
-
 def score(
     scenario: Scenario,
     model: str,
@@ -314,7 +304,7 @@ def score(
 
 # What ends a run, or a vehicle's part in it, most severe first: a run that
 # stopped says why; otherwise the first thing that went wrong, in time.
-_STOPPED = ("interrupted", "diverged", "error")
+_STOPPED = ("interrupted", "diverged", "error", "stalled")
 _CONTACT_STATUS = {"agent_agent": "collision", "agent_obstacle": "collision", "ground": "ground"}
 
 
@@ -355,6 +345,13 @@ def _first_failure(status: dict, contacts: dict) -> dict[str, Any]:
 def status_detail(m: dict) -> str:
     """Where and when a run went wrong, from its metrics: 'agent 1, iteration 72, ...'."""
     parts = []
+    if m.get("status") == "stalled":
+        parts.append(
+            f"no progress from iteration {m['last_progress']} to {m['stalled_at']} "
+            f"of {m['iterations']}"
+        )
+        parts.append("agents " + ", ".join(str(a) for a in m["stalled_agents"]))
+        parts.append("swarm centroid at ({:.2f}, {:.2f}, {:.2f}) m".format(*m["place"]))
     if "kind" in m:
         parts.append(m["kind"].replace("_", "-"))
     if "involved" in m and len(m["involved"]) > 1:
