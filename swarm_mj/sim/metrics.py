@@ -51,14 +51,19 @@ def slot_residuals(positions: np.ndarray, slots: np.ndarray, active: np.ndarray)
     the formation error it ignores where the swarm is, how it is turned and
     mirrored, and is zero exactly when the formation error is; unlike it,
     it costs O(N)."""
+    every = bool(active.all())  # the usual case, without the copies of indexing
+    p, s = (positions, slots) if every else (positions[active], slots[active])
     out = np.zeros(positions.shape[0])
-    idx = np.flatnonzero(active)
-    if idx.size < 2:
+    if p.shape[0] < 2:
         return out
-    a = slots[idx] - slots[idx].mean(axis=0)
-    b = positions[idx] - positions[idx].mean(axis=0)
+    a = s - s.mean(axis=0)
+    b = p - p.mean(axis=0)
     u, _, vt = np.linalg.svd(a.T @ b)  # min ||a R - b|| over orthogonal R: R = u vt
-    out[idx] = np.linalg.norm(b - a @ (u @ vt), axis=1)
+    r = b - a @ (u @ vt)
+    r = np.sqrt(np.einsum("ij,ij->i", r, r))
+    if every:
+        return r
+    out[active] = r
     return out
 
 

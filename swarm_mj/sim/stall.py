@@ -67,7 +67,7 @@ class StallWatch:
         self.spread = ms.kind == "aggregation"
         desired = planner.desired[planner.desired > 0]
         self.scale = float(desired.min()) if desired.size else 1.0  # m, nearest slots
-        self.best = np.full(2, np.inf)  # (goal distance, shape) at the last progress
+        self.best: tuple[float, float] | None = None  # (goal distance, shape) at the last progress
         self.last_progress = 0
 
     @classmethod
@@ -79,27 +79,20 @@ class StallWatch:
             return None
         return cls(scenario, planner)
 
-    def _tolerance(self) -> np.ndarray:
-        """(2,): by how much each measure must fall below its best to progress."""
-        if self.spread:
-            return np.array([PROGRESS_DISTANCE, PROGRESS_DISTANCE])
-        shape = PROGRESS_SHAPE
-        if np.isfinite(self.best[1]):
-            shape = max(PROGRESS_SHAPE, PROGRESS_SHAPE_SHARE * self.best[1])
-        return np.array([PROGRESS_DISTANCE, shape])
-
     def _target(self) -> np.ndarray:
         return self.goal + self.planner.offset
 
-    def _measures(self, x: np.ndarray) -> np.ndarray:
+    def _measures(self, x: np.ndarray) -> tuple[float, float]:
         """(leader's goal distance (m; 0 without a goal), shape) at x (N, 3)."""
         p, active = self.planner, self.planner.active
-        goal = 0.0 if self.goal is None else float(np.linalg.norm(x[p.leader] - self._target()))
+        goal = 0.0
+        if self.goal is not None:
+            d = x[p.leader] - self._target()
+            goal = float(np.sqrt(d @ d))
         if self.spread:
-            shape = float(self._beyond_arrival(x).max())
-        else:
-            shape = float(slot_residuals(x, p.slots, active)[active].mean() / self.scale)
-        return np.array([goal, shape])
+            return goal, float(self._beyond_arrival(x).max())
+        residuals = slot_residuals(x, p.slots, active)
+        return goal, float(residuals.sum() / np.count_nonzero(active) / self.scale)
 
     def _beyond_arrival(self, x: np.ndarray) -> np.ndarray:
         """(N,) m: how far each active agent is beyond the arrival radius (>= 0)."""
@@ -131,13 +124,18 @@ class StallWatch:
     def update(self, iterations: int, x: np.ndarray) -> dict | None:
         """After `iterations` completed, with the agents at `x` (N, 3) m (true
         positions): None, or the run's status keys once it has stalled."""
-        now = self._measures(x)
-        better = now < self.best - self._tolerance()
-        if better.any():
-            self.last_progress = iterations
-            # While the leader advances the shape may give way (a single file
-            # through a gap): the shape is judged from where it last advanced.
-            self.best = now if better[0] else np.where(better, now, self.best)
+        goal, shape = self._measures(x)
+        # While the leader advances the shape may give way (a single file
+        # through a gap): the shape is judged from where the leader last advanced.
+        if self.best is None or goal < self.best[0] - PROGRESS_DISTANCE:
+            self.best, self.last_progress = (goal, shape), iterations
+            return None
+        best_shape = self.best[1]
+        tolerance = PROGRESS_DISTANCE
+        if not self.spread:
+            tolerance = max(PROGRESS_SHAPE, PROGRESS_SHAPE_SHARE * best_shape)
+        if shape < best_shape - tolerance:
+            self.best, self.last_progress = (self.best[0], shape), iterations
             return None
         if iterations - self.last_progress < self.window:
             return None
