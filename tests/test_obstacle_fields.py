@@ -218,3 +218,19 @@ def test_an_agent_still_behind_a_wall_is_not_released_from_the_file_at_the_goal(
     assert m["goal_reached"] and m["formation_error_final"] < 0.05
     assert not any(m["collisions"][k] for k in ("agent_agent", "agent_obstacle", "ground"))
     assert not r.trajectory["single_file"][-1]
+
+
+def test_the_file_is_released_when_the_leader_s_waypoint_reaches_the_goal_not_its_vehicle():
+    """Physical model: the single file waited for the leader's measured position
+    to come within 1e-6 m of the goal, some 30 s after its waypoint had (the
+    swarm converged at iteration 776 against about 420 ideal, 6 agents, the
+    example's seed 1; with the stall watch the run ended `stalled`). Released
+    on the waypoint, the physical swarm converges within 1.3x the ideal's."""
+    example = str(EXAMPLES / "obstacle-fields.toml")
+    runs = {
+        model: swarm_mj.simulate(example, model=model, seed=1).metrics
+        for model in ("ideal", "physical")
+    }
+    assert all(m["status"] == "ok" and m["goal_reached"] for m in runs.values())
+    ideal, physical = (runs[k]["convergence_iteration"] for k in ("ideal", "physical"))
+    assert physical <= 1.3 * ideal, (ideal, physical)

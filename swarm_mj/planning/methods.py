@@ -65,6 +65,7 @@ class Method(SwarmPlanner):
             pl.repulsion_range, pl.obstacle_range, sw.safety_distance
         )[1]
         self.previous = x0.copy()  # m, x(k-1): measured positions of the last iteration
+        self.planned = x0.copy()  # m: the waypoints this method returned last
         self.leader = scenario.leader.id  # this iteration's (from the observation)
         self.active = np.ones(self.n, dtype=bool)
         # The time-varying pattern: a single file along the leader's trail.
@@ -92,7 +93,8 @@ class Method(SwarmPlanner):
         steps[leader] = repulsion.clip_norm(target - x[leader], obs.max_step)
         steps[~obs.active] = 0.0  # a lost vehicle no longer follows the plan (eq 2)
         self.previous = x.copy()
-        return x + steps
+        self.planned = x + steps
+        return self.planned.copy()  # the runner guards it in place
 
     def wanted(
         self, x: np.ndarray, slots: np.ndarray, adj: Graph, target: np.ndarray, push: np.ndarray
@@ -120,14 +122,14 @@ class Method(SwarmPlanner):
             return obs.slots
         dist = obs.obstacle_distance.min(axis=1, initial=np.inf)[self.active]  # to the nearest
         near = dist.size and float(dist.min()) < pl.reshape_range
-        # A leader parked at its target with the pattern's slots clear: each
+        # A leader parked on its target with the pattern's slots clear: each
         # agent whose straight way to its slot is clear leaves the file for its
         # slot, the others move up the trail behind the leader, and the file
         # dissolves once every way is clear (else it would stay for good when
         # the target is less than a file's length past the obstacles; released
         # all at once, an agent still behind a wall flew into its face and
         # stayed there).
-        arrived = self._parked(x, target) and self._pattern_clear(target, obs)
+        arrived = self._parked(target) and self._pattern_clear(target, obs)
         released = self._ways_clear(x, target, obs) if arrived else np.zeros(self.n, bool)
         if near and not released[self.active].all():
             self.clear_for = 0
@@ -147,8 +149,11 @@ class Method(SwarmPlanner):
         slots[order] = _along_trail(np.asarray(self.trail), ranks, self.file_heading)
         return slots
 
-    def _parked(self, x: np.ndarray, target: np.ndarray) -> bool:
-        return bool(np.linalg.norm(target - x[self.leader]) < 1e-6)
+    def _parked(self, target: np.ndarray) -> bool:
+        """The leader's last waypoint is its target. Not its measured position:
+        a vehicle settles onto its waypoint over seconds (the LQR's came within
+        1e-6 m some 34 s after its waypoint had, and the file waited that long)."""
+        return bool(np.linalg.norm(target - self.planned[self.leader]) < 1e-9)
 
     def _pattern_clear(self, target: np.ndarray, obs: Observation) -> bool:
         """The nominal pattern placed on the leader's target is outside obstacle repulsion."""
