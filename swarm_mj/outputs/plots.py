@@ -100,6 +100,37 @@ def _draw_obstacles(ax, obstacles) -> None:
             )
 
 
+def plot_from_above(result: Result, path: str | Path, *, title: str | None = None) -> Path:
+    """The x-y plane seen from above: every agent's path, start and end markers,
+    the mission's goal, and the obstacles' footprints (a field's layout)."""
+    from matplotlib.patches import Circle, Rectangle
+
+    traj, s = result.trajectory, result.scenario
+    pos = traj["positions"]
+    fig, ax = plt.subplots(figsize=(9, 6))
+    for o in s.all_obstacles:
+        if o.kind == "box":
+            (cx, cy, _), (sx, sy, _) = o.center, o.size
+            ax.add_patch(Rectangle((cx - sx / 2, cy - sy / 2), sx, sy, color="grey", alpha=0.6))
+        else:
+            ax.add_patch(Circle(o.center[:2], o.radius, color="grey", alpha=0.6))
+    colors = plt.cm.tab10(np.arange(s.agents) % 10)
+    for i in range(s.agents):
+        ax.plot(*pos[:, i, :2].T, "--", color=colors[i], lw=1.0)
+    ax.scatter(*pos[0, :, :2].T, marker="*", s=70, color="tab:blue", label="start", zorder=3)
+    ax.scatter(*pos[-1, :, :2].T, marker="s", s=35, color="tab:orange", label="end", zorder=3)
+    if s.mission.goal is not None:
+        ax.scatter(*s.mission.goal[:2], marker="x", s=90, color="k", label="goal", zorder=3)
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(alpha=0.3)
+    ax.set_title(title or f"{s.name} ({result.model}, seed {s.seed}), from above")
+    ax.legend(loc="upper left", fontsize=8)
+    return _save(fig, path)
+
+
 # Line style of each model in the comparison figures.
 MODEL_STYLES = {"ideal": ":", "physical-lqr": "-", "physical-pid": "--"}
 

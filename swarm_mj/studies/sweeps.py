@@ -482,10 +482,11 @@ def read_table(path: str | Path) -> list[dict[str, Any]]:
 
 
 class Table:
-    """results.csv, appended one flushed row at a time."""
+    """results.csv, appended one flushed row at a time. `fields`: the columns
+    after the run's key (a study may add its own to COLUMNS)."""
 
-    def __init__(self, path: Path, columns: list[str]):
-        self.path, self.columns = path, columns
+    def __init__(self, path: Path, columns: list[str], fields: tuple[Column, ...] = COLUMNS):
+        self.path, self.columns, self.fields = path, columns, fields
         self.rows: dict[tuple[str, ...], list[str]] = {}  # run key -> cells, in file order
         if path.exists():
             self._load()
@@ -507,7 +508,7 @@ class Table:
         return key in self.rows
 
     def append(self, key: tuple[str, ...], row: dict[str, Any]) -> None:
-        cells = [*key, *(_text(row.get(c.name)) for c in COLUMNS)]
+        cells = [*key, *(_text(row.get(c.name)) for c in self.fields)]
         with self.path.open("a", newline="") as f:
             f.write(_csv_line(cells))
         self.rows[key] = cells
@@ -522,7 +523,9 @@ class Table:
         """A row typed, its grid values the ones given (not read back from text)."""
         cells = self.rows[key]
         seed = self.columns.index("seed")
-        typed = {c.name: _read(t, c.kind) for c, t in zip(COLUMNS, cells[seed + 1 :], strict=True)}
+        typed = {
+            c.name: _read(t, c.kind) for c, t in zip(self.fields, cells[seed + 1 :], strict=True)
+        }
         return {**grid_values, "seed": int(cells[seed]), **typed}
 
 
