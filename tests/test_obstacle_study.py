@@ -227,6 +227,16 @@ def _untimed(rows):
     return [{k: v for k, v in r.items() if k not in ("wall_time_s", "node")} for r in rows]
 
 
+@pytest.mark.xdist_group("ray")  # beside the sweeps' Ray tests, never at once
+def test_on_ray_the_rows_are_the_local_ones(tmp_path):
+    pytest.importorskip("ray")
+    jobs = dict(types=["wall"], sizes=[4], models=["ideal"], seeds=[2, 3], progress=False)
+    on_ray = study.run_study(**jobs, backend="ray", workers=2, out=tmp_path / "ray")
+    here = study.run_study(**jobs, backend="serial")
+    assert _untimed(on_ray.rows) == _untimed(here.rows)
+    assert all(r["node"] for r in on_ray.rows)
+
+
 @SMALL
 def test_another_study_in_the_folder_is_refused(small, monkeypatch):
     monkeypatch.setitem(study.BASE, "iterations", 50)

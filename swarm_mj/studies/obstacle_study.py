@@ -24,6 +24,7 @@ cluster), else to local processes.
 from __future__ import annotations
 
 import copy
+import itertools
 import json
 import math
 import multiprocessing
@@ -346,7 +347,7 @@ def run_study(
     types = check_choice("--types", types, TYPES, "field type")
     models = check_choice("--models", models, model_names(), "model")
     sizes = check_sizes(sizes)
-    seeds = sweeps.parse_seeds(seeds if not isinstance(seeds, range) else list(seeds))
+    seeds = sweeps.parse_seeds(seeds)
     if workers is not None and (isinstance(workers, bool) or workers < 1):
         raise ScenarioError(f"--workers: expected a positive integer, got {workers!r}")
     if backend not in ("auto", "ray", "local", "serial"):
@@ -360,9 +361,9 @@ def run_study(
         out = Path(out)
         _check_out(out, spec, force)
         out.mkdir(parents=True, exist_ok=True)
-        table = sweeps.Table(out / sweeps.TABLE_FILE, [*KEYS, *(c.name for c in FIELDS)], FIELDS)
         if force:
-            table.rows.clear()
+            (out / sweeps.TABLE_FILE).unlink(missing_ok=True)
+        table = sweeps.Table(out / sweeps.TABLE_FILE, [*KEYS, *(c.name for c in FIELDS)], FIELDS)
         write_atomic(out / SPEC_FILE, json.dumps(spec, indent=1) + "\n")
     else:
         table = None
@@ -427,13 +428,16 @@ def _execute(jobs: list[Job], backend: str, workers, address, progress):
         elif backend == "local":
             count = workers or multiprocessing.cpu_count()
             context = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(count, mp_context=context) as pool:
+            pool = ProcessPoolExecutor(count, mp_context=context)
+            try:
                 futures = {pool.submit(run_job, job): job for job in jobs}
                 for future in as_completed(futures):
                     yield futures[future], future.result()
                     done += 1
                     if bar is not None:
                         bar.update(done)
+            finally:  # Ctrl-C: the runs not started are dropped, not flown
+                pool.shutdown(wait=True, cancel_futures=True)
         else:
             yield from _on_ray(jobs, workers, address, bar)
     finally:
@@ -443,24 +447,19 @@ def _execute(jobs: list[Job], backend: str, workers, address, progress):
 
 def _on_ray(jobs: list[Job], workers, address, bar):
     """The runs as Ray tasks, two per CPU in flight (as swarm_mj/studies/sweeps.py
-    submits them), on the local instance or cluster that sweeps would use."""
+    submits them), on the local instance or cluster that sweeps would use; a
+    Ctrl-C is read between Ray's calls (sweeps._stop_signals), never inside one."""
     ray = sweeps._import_ray()
-    with sweeps._ray_session(ray, address, workers) as cpus:
+    with sweeps._ray_session(ray, address, workers) as cpus, sweeps._stop_signals() as stop:
         task = ray.remote(num_cpus=1, scheduling_strategy="SPREAD")(_remote_job)
         queue = iter(jobs)
         pending: dict[Any, Job] = {}
-        window = 2 * cpus
         done = 0
-
-        def submit() -> None:
-            while len(pending) < window:
-                job = next(queue, None)
-                if job is None:
-                    return
+        while True:
+            for job in itertools.islice(queue, 2 * cpus - len(pending)):
                 pending[task.remote(job)] = job
-
-        submit()
-        while pending:
+            if not pending:
+                return
             ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.2)
             for ref in ready:
                 job = pending.pop(ref)
@@ -474,7 +473,8 @@ def _on_ray(jobs: list[Job], workers, address, bar):
                 if bar is not None:
                     bar.update(done)
                 yield job, row
-            submit()
+            if stop.is_set():
+                raise KeyboardInterrupt
 
 
 # --- the table -----------------------------------------------------------------
@@ -573,7 +573,9 @@ def markdown(summary, fails) -> str:
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in summary:
-        ratio = "(baseline)" if c["model"] == "ideal" else _num(c["iteration_ratio_median"], ".2f")
+        ratio = "(baseline)"
+        if c["model"] != "ideal":
+            ratio = f"{_num(c['iteration_ratio_median'], '.2f')} (n={c['iteration_ratios']})"
         lines.append(
             f"| {c['type']} | {c['agents']} | {c['model']} | {c['runs']} "
             f"| {c['success_rate']:.0%} | {c['collisions']} | {c['stalled']} "
