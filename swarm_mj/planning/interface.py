@@ -59,6 +59,12 @@ class Observation:
     repulsion: (N, 3) m, the repulsion step from nearby agents and obstacles
       (eq 14-18 with the `planner.repulsion_*` keys), clipped to the
       repulsion range.
+    waypoints: (N, 3) m, x(k) as commanded: the waypoints the runner gave at
+      the last iteration, after its guard (x(0) at k = 0). In the ideal model
+      they are `positions` (less any position noise); in the physical model
+      the vehicles trail them. A test of arrival made on them (the leader's
+      waypoint at its target) holds in both models; one made on a measured
+      position waits for the vehicle's residual error to fall below it.
     """
 
     iteration: int
@@ -75,6 +81,7 @@ class Observation:
     max_step: float | None
     slots: np.ndarray
     repulsion: np.ndarray
+    waypoints: np.ndarray | None = None  # None: built by hand without them
 
     @property
     def agents(self) -> int:

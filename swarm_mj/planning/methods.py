@@ -127,7 +127,8 @@ class Method(SwarmPlanner):
         # the target is less than a file's length past the obstacles; released
         # all at once, an agent still behind a wall flew into its face and
         # stayed there).
-        arrived = self._parked(x, target) and self._pattern_clear(target, obs)
+        commanded = x if obs.waypoints is None else obs.waypoints
+        arrived = self._parked(commanded, target) and self._pattern_clear(target, obs)
         released = self._ways_clear(x, target, obs) if arrived else np.zeros(self.n, bool)
         if near and not released[self.active].all():
             self.clear_for = 0
@@ -148,6 +149,11 @@ class Method(SwarmPlanner):
         return slots
 
     def _parked(self, x: np.ndarray, target: np.ndarray) -> bool:
+        """The leader's waypoint (`x`: obs.waypoints, (N, 3)) is its target. Not
+        its measured position: a vehicle closes its last millimetre on integral
+        action (the Crazyflie LQR's residual halves every 25 iterations), and
+        the file waited at the goal 250-330 iterations for it to fall below
+        1e-6 m (issue 16, item 3; docs/physical.md "Pace")."""
         return bool(np.linalg.norm(target - x[self.leader]) < 1e-6)
 
     def _pattern_clear(self, target: np.ndarray, obs: Observation) -> bool:

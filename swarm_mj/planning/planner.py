@@ -271,6 +271,7 @@ class Planner:
             max_step=self.max_step,
             slots=self.slots,
             repulsion=_frozen(push),
+            waypoints=_frozen(self.previous_waypoints),
         )
         nxt = self._guard(x, self._ask(obs), target)
         self.previous = x.copy()
