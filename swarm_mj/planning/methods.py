@@ -65,7 +65,6 @@ class Method(SwarmPlanner):
             pl.repulsion_range, pl.obstacle_range, sw.safety_distance
         )[1]
         self.previous = x0.copy()  # m, x(k-1): measured positions of the last iteration
-        self.planned = x0.copy()  # m: the waypoints this method returned last
         self.leader = scenario.leader.id  # this iteration's (from the observation)
         self.active = np.ones(self.n, dtype=bool)
         # The time-varying pattern: a single file along the leader's trail.
@@ -93,8 +92,7 @@ class Method(SwarmPlanner):
         steps[leader] = repulsion.clip_norm(target - x[leader], obs.max_step)
         steps[~obs.active] = 0.0  # a lost vehicle no longer follows the plan (eq 2)
         self.previous = x.copy()
-        self.planned = x + steps
-        return self.planned.copy()  # the runner guards it in place
+        return x + steps
 
     def wanted(
         self, x: np.ndarray, slots: np.ndarray, adj: Graph, target: np.ndarray, push: np.ndarray
@@ -129,7 +127,8 @@ class Method(SwarmPlanner):
         # the target is less than a file's length past the obstacles; released
         # all at once, an agent still behind a wall flew into its face and
         # stayed there).
-        arrived = self._parked(target) and self._pattern_clear(target, obs)
+        commanded = x if obs.waypoints is None else obs.waypoints
+        arrived = self._parked(commanded, target) and self._pattern_clear(target, obs)
         released = self._ways_clear(x, target, obs) if arrived else np.zeros(self.n, bool)
         if near and not released[self.active].all():
             self.clear_for = 0
@@ -149,11 +148,13 @@ class Method(SwarmPlanner):
         slots[order] = _along_trail(np.asarray(self.trail), ranks, self.file_heading)
         return slots
 
-    def _parked(self, target: np.ndarray) -> bool:
-        """The leader's last waypoint is its target. Not its measured position:
-        a vehicle settles onto its waypoint over seconds (the LQR's came within
-        1e-6 m some 34 s after its waypoint had, and the file waited that long)."""
-        return bool(np.linalg.norm(target - self.planned[self.leader]) < 1e-9)
+    def _parked(self, x: np.ndarray, target: np.ndarray) -> bool:
+        """The leader's waypoint (`x`: obs.waypoints, (N, 3)) is its target. Not
+        its measured position: a vehicle closes its last millimetre on integral
+        action (the Crazyflie LQR's residual halves every 25 iterations), and
+        the file waited at the goal 250-330 iterations for it to fall below
+        1e-6 m (issue 16, item 3; docs/physical.md "Pace")."""
+        return bool(np.linalg.norm(target - x[self.leader]) < 1e-6)
 
     def _pattern_clear(self, target: np.ndarray, obs: Observation) -> bool:
         """The nominal pattern placed on the leader's target is outside obstacle repulsion."""
