@@ -227,9 +227,6 @@ def _untimed(rows):
     return [{k: v for k, v in r.items() if k not in ("wall_time_s", "node")} for r in rows]
 
 
-# Slow: its two Ray workers took minutes of CPU each for what runs in 2 s
-# locally (a fresh-clone run's test phase rose from about 8 to 12 minutes); open.
-@pytest.mark.slow
 @pytest.mark.xdist_group("ray")  # beside the sweeps' Ray tests, never at once
 def test_on_ray_the_rows_are_the_local_ones(tmp_path):
     pytest.importorskip("ray")

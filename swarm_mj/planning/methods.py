@@ -141,7 +141,7 @@ class Method(SwarmPlanner):
         if not self.single_file:
             return obs.slots
         self.trail.append(target.copy())
-        slots = target + (obs.slots - obs.slots[self.leader])  # the nominal pattern
+        slots = self._pattern_on(target, obs)
         released[self.leader] = False  # it heads the file
         order = self.file_order[~released[self.file_order]]
         ranks = np.arange(order.size) * self.scenario.swarm.spacing
@@ -156,16 +156,20 @@ class Method(SwarmPlanner):
         1e-6 m (issue 16, item 3; docs/physical.md "Pace")."""
         return bool(np.linalg.norm(target - x[self.leader]) < 1e-6)
 
+    def _pattern_on(self, target: np.ndarray, obs: Observation) -> np.ndarray:
+        """(N, 3) m: the nominal pattern placed with the leader's slot on `target`."""
+        return target + (obs.slots - obs.slots[self.leader])
+
     def _pattern_clear(self, target: np.ndarray, obs: Observation) -> bool:
         """The nominal pattern placed on the leader's target is outside obstacle repulsion."""
-        slots = target + (obs.slots - obs.slots[self.leader])
+        slots = self._pattern_on(target, obs)
         _, d_slots = nearest_points(slots[self.active], obs.obstacles)
         return bool(d_slots.min() >= self.eps_obstacle)
 
     def _ways_clear(self, x: np.ndarray, target: np.ndarray, obs: Observation) -> np.ndarray:
         """(N,) bool: the agent's straight segment to its slot of the nominal
         pattern on the leader's target keeps the safety distance from obstacles."""
-        slots = target + (obs.slots - obs.slots[self.leader])
+        slots = self._pattern_on(target, obs)
         u = np.linspace(0.0, 1.0, _WAY_SAMPLES)[:, None, None]
         points = (x + u * (slots - x)).reshape(-1, 3)  # (S * N, 3)
         _, d = nearest_points(points, obs.obstacles)

@@ -84,9 +84,10 @@ def pillars(
         fail("min_gap", _narrow(gap, passage))
     if 2 * hi_r > min(x1 - x0, y1 - y0):
         fail("radius", f"a pillar of radius {hi_r:g} m does not fit in the region")
-    key, n = ("count", f.count) if f.count is not None else ("density", None)
-    if n is None:
-        n = round(f.density * (x1 - x0) * (y1 - y0))
+    if f.count is not None:
+        key, n = "count", f.count
+    else:
+        key, n = "density", round(f.density * (x1 - x0) * (y1 - y0))
     centers = np.zeros((n, 2))
     radii = np.zeros(n)
     placed = 0

@@ -106,7 +106,7 @@ class StallWatch:
         away from its goal, agents whose share of the formation error
         (`metrics.agent_formation_errors`) is at least REFORMED while the
         formation error is, or (aggregation) those beyond the arrival radius.
-        None: the run is done. A run not done names at least one (the
+        None set: the run is done. A run not done names at least one (the
         formation error is the shares' mean)."""
         p = self.planner
         if self.spread:

@@ -454,27 +454,15 @@ def _on_ray(jobs: list[Job], workers, address, bar):
         task = ray.remote(num_cpus=1, scheduling_strategy="SPREAD")(_remote_job)
         queue = iter(jobs)
         pending: dict[Any, Job] = {}
-        done = 0
-        while True:
+
+        def submit() -> None:
             for job in itertools.islice(queue, 2 * cpus - len(pending)):
                 pending[task.remote(job)] = job
-            if not pending:
-                return
-            ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.2)
-            for ref in ready:
-                job = pending.pop(ref)
-                try:
-                    row = ray.get(ref)
-                except ray.exceptions.RayTaskError as exc:
-                    row = {"status": "error", "error": sweeps.one_line(exc.cause or exc)}
-                except ray.exceptions.RayError as exc:  # a worker or node died: run again
-                    row = {"status": "lost", "error": sweeps.one_line(exc)}
-                done += 1
-                if bar is not None:
-                    bar.update(done)
-                yield job, row
-            if stop.is_set():
-                raise KeyboardInterrupt
+
+        for done, (job, row) in enumerate(sweeps.ray_rows(ray, pending, submit, stop), 1):
+            if bar is not None:
+                bar.update(done)
+            yield job, row
 
 
 # --- the table -----------------------------------------------------------------

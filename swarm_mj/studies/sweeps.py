@@ -847,22 +847,30 @@ def _execute(
 
 
 def _wait_and_write(ray, pending: dict, submit, table: Table, spec: Sweep, bar, stop) -> None:
-    done = 0
+    for done, (run, row) in enumerate(ray_rows(ray, pending, submit, stop), 1):
+        table.append(spec.key(run), row)
+        if bar is not None:
+            bar.update(done)
+
+
+def ray_rows(ray, pending: dict, submit, stop):
+    """Yield (what a task was submitted for, its row) as Ray tasks finish.
+    `pending`: task ref -> what it runs, topped up by `submit()` after each
+    wait; `stop` (`_stop_signals`' flag) is read between the short waits. A
+    task that raised is a row with status "error", one whose worker or node
+    died a row with status "lost"."""
     submit()
     while pending:
         ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.2)
         for ref in ready:
-            run = pending.pop(ref)
+            item = pending.pop(ref)
             try:
                 row = ray.get(ref)
             except ray.exceptions.RayTaskError as exc:  # raised outside run_one: every time
                 row = {"status": "error", "error": one_line(exc.cause or exc)}
             except ray.exceptions.RayError as exc:  # the worker or node died
                 row = {"status": "lost", "error": one_line(exc)}
-            table.append(spec.key(run), row)
-            done += 1
-            if bar is not None:
-                bar.update(done)
+            yield item, row
         if stop.is_set():
             raise KeyboardInterrupt
         submit()
