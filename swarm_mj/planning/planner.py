@@ -22,6 +22,7 @@ from swarm_mj.planning.formations import desired_distances, pattern_offsets
 from swarm_mj.planning.interface import Observation, StepError, waypoints_of
 from swarm_mj.planning.methods import METHODS, method, method_name
 from swarm_mj.planning.obstacles import ObstacleSet, nearest_points, push_out
+from swarm_mj.planning.route import Route
 from swarm_mj.planning.topology import Graph, JointConnectivity
 from swarm_mj.planning.trajectories import step_towards, trajectory_point
 
@@ -30,6 +31,9 @@ if TYPE_CHECKING:  # the planning layer reads scenarios but does not load them
 
 # Rounds of the safety filter (agent separation, then obstacle margin).
 _FILTER_ROUNDS = 3
+# m: how far down its route a goal-seeking leader aims (swarm_mj/planning/route.py);
+# a few iterations' steps at the default speed, short enough to turn a corner on.
+ROUTE_LOOKAHEAD = 1.0
 
 # Missions whose target is a path the formation carries (relative hand-over)
 # rather than a point the leader must reach itself (absolute hand-over).
@@ -123,6 +127,7 @@ class Planner:
         )
         self.rep = dict(gain=pl.repulsion_gain, c_r=pl.repulsion_cr, mu=pl.repulsion_mu)
         self.obstacles = obstacle_set(scenario)  # the known ones
+        self.routes: dict[tuple, Route] = {}  # goal point -> the leader's way there
         self.rng = rng
         faults = scenario.faults
         if faults.link_drop_probability > 0 and link_rng is None:
@@ -218,10 +223,25 @@ class Planner:
             if ms.goal is not None:
                 self.anchor = step_towards(self.anchor, np.asarray(ms.goal), ms.speed * self.dt)
             return self.anchor + self.offset
-        # goal / aggregation: the leader knows only the point and avoids obstacles
-        # on its way; the other agents make room for it.
+        # goal / aggregation: the leader flies to the point (round the known
+        # obstacles, planner.route) and is pushed off them; the others make room.
         goal = np.asarray(ms.goal, float) + self.offset
-        return step_towards(x[lead], goal, ms.speed * self.dt) + push_obstacles[lead]
+        aim = self._route_aim(x[lead], goal, x)
+        return step_towards(x[lead], aim, ms.speed * self.dt) + push_obstacles[lead]
+
+    def _route_aim(self, position: np.ndarray, goal: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """Where the leader at `position` steers for `goal`: down the `Route`
+        round the known obstacles (one per goal point, built when first
+        needed), or straight at the goal (planner.route = "direct", no
+        obstacles, or no way found)."""
+        if self.scenario.planner.route == "direct" or not self.obstacles.count:
+            return goal
+        key = tuple(goal)
+        if key not in self.routes:
+            clearance = self.scenario.swarm.safety_distance
+            self.routes[key] = Route(goal, self.obstacles, clearance, x)
+        aim = self.routes[key].aim(position, ROUTE_LOOKAHEAD)
+        return goal if aim is None else aim
 
     # ------------------------------------------------------------------ step
 

@@ -395,6 +395,12 @@ class PlannerSpec:
     reshape_hold: int = integer(
         10, lo=0, hi=1_000_000, doc="iterations clear of obstacles before the pattern is restored"
     )
+    route: str = choice(
+        ("direct", "planned"),
+        "direct",
+        doc="a goal-seeking leader's way to its point: direct (the paper's: straight at it, "
+        "pushed off obstacles by repulsion) or planned round the known obstacles",
+    )
 
 
 @dataclass(frozen=True)

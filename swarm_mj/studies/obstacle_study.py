@@ -63,7 +63,10 @@ BASE: dict[str, Any] = {
     },
     "leader": {"id": 0, "switch_every": 25},
     "mission": {"kind": "goal", "goal": list(GOAL)},
-    "planner": {"max_speed": 1.0},
+    # The leader's way planned round the known obstacles (planning/route.py):
+    # steering straight at the goal, it stalls at a wall whose opening is off
+    # the line (docs/methods.md, "The goal-seeking leader's route").
+    "planner": {"max_speed": 1.0, "route": "planned"},
 }
 # The pillars: 5-8 of radius 0.2-0.45 m, 1.6 m apart, between x = 1 and 10 m.
 PILLARS = {"x": (1.0, 10.0), "y": (-4.0, 4.0), "count": (5, 8), "radius": (0.2, 0.45), "gap": 1.6}
