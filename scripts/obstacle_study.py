@@ -58,6 +58,13 @@ def main(argv: list[str] | None = None) -> int:
     which = p.add_mutually_exclusive_group()
     which.add_argument("--fields", type=int, help="fields per type: seeds 0..K-1 (default 50)")
     which.add_argument("--seeds", help="field seeds, START:STOP or a comma list")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="set a scenario key on every run, e.g. planner.route=direct (repeatable)",
+    )
     p.add_argument("--out", type=Path, help="write the table, rows and figures here")
     p.add_argument("--workers", type=int, help="worker processes (default: all cores)")
     p.add_argument("--local", action="store_true", help="local processes even with Ray")
@@ -75,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
             sizes=_sizes(args.sizes),
             models=_list("--models", args.models),
             seeds=seeds,
+            overrides=args.set,
             out=args.out,
             workers=args.workers,
             backend="local" if args.local else "auto",

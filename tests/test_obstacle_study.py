@@ -252,6 +252,24 @@ def test_another_study_in_the_folder_is_refused(small, monkeypatch):
         )
 
 
+def test_set_reaches_every_run_and_a_study_with_another_is_refused(tmp_path):
+    """--set KEY=VALUE is on each run's scenario (the row is the one the
+    overridden scenario flies alone), and resuming --out with another --set
+    is refused: its rows came from other scenarios."""
+    sets = ["planner.route=direct", "iterations=120"]
+    kwargs = dict(types=["wall"], sizes=[4], models=["ideal"], seeds=[1], backend="serial")
+    done = study.run_study(**kwargs, overrides=sets, out=tmp_path, progress=False)
+    scenario = study.build("wall", 4, 1, sets)
+    assert scenario.planner.route == "direct" and scenario.iterations == 120
+    alone = simulate(scenario, "ideal").metrics
+    (row,) = done.rows
+    assert row["iterations_completed"] == alone["iterations_completed"] <= 120
+    assert row["formation_error_final"] == pytest.approx(alone["formation_error_final"], abs=0)
+    assert json.loads((tmp_path / study.SPEC_FILE).read_text())["set"] == sets
+    with pytest.raises(ScenarioError, match="--out .*other set"):
+        study.run_study(**kwargs, overrides=sets[1:], out=tmp_path, progress=False)
+
+
 # --- the command line -----------------------------------------------------------
 
 

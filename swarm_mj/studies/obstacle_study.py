@@ -63,7 +63,10 @@ BASE: dict[str, Any] = {
     },
     "leader": {"id": 0, "switch_every": 25},
     "mission": {"kind": "goal", "goal": list(GOAL)},
-    "planner": {"max_speed": 1.0},
+    # The leader's way planned round the known obstacles (planning/route.py):
+    # steering straight at the goal, it stalls at a wall whose opening is off
+    # the line (docs/methods.md, "The goal-seeking leader's route").
+    "planner": {"max_speed": 1.0, "route": "planned"},
 }
 # The issue's pillars: 5-8 of radius 0.2-0.45 m, 1.6 m apart, between x = 1 and 10 m.
 PILLARS = {"x": (1.0, 10.0), "y": (-4.0, 4.0), "count": (5, 8), "radius": (0.2, 0.45), "gap": 1.6}
@@ -172,9 +175,11 @@ def scenario_table(kind: str, agents: int, seed: int) -> dict[str, Any]:
     return raw
 
 
-def build(kind: str, agents: int, seed: int) -> Scenario:
+def build(kind: str, agents: int, seed: int, overrides: Sequence[str] = ()) -> Scenario:
+    """The scenario of one run; `overrides`: the study's --set KEY=VALUE items."""
     raw = scenario_table(kind, agents, seed)
-    return build_scenario(raw, None, f"obstacle study ({kind}, N = {agents}, seed {seed})")
+    label = f"obstacle study ({kind}, N = {agents}, seed {seed})"
+    return build_scenario(raw, list(overrides), label)
 
 
 # --- one run -------------------------------------------------------------------
@@ -186,6 +191,7 @@ class Job:
     agents: int
     model: str  # "ideal" or a controller's name (the physical model)
     seed: int
+    overrides: tuple[str, ...] = ()  # --set KEY=VALUE, on every run of the study
 
     def key(self) -> tuple[str, ...]:
         return (self.kind, str(self.agents), self.model, str(self.seed))
@@ -218,7 +224,7 @@ def run_job(job: Job) -> dict[str, Any]:
     from swarm_mj.sim.simulate import simulate
 
     try:
-        scenario = build(job.kind, job.agents, job.seed)
+        scenario = build(job.kind, job.agents, job.seed, job.overrides)
         physical = job.model != "ideal"
         result = simulate(
             scenario,
@@ -272,17 +278,19 @@ def model_names() -> tuple[str, ...]:
     return ("ideal", *CONTROLLERS)
 
 
-def jobs_for(types, sizes, models, seeds) -> list[Job]:
+def jobs_for(types, sizes, models, seeds, overrides: Sequence[str] = ()) -> list[Job]:
     """Every run, in table order; each physical run's ideal twin included."""
     need = ["ideal", *[m for m in models if m != "ideal"]]
-    return [Job(t, n, m, s) for t in types for n in sizes for m in need for s in seeds]
+    sets = tuple(overrides)
+    return [Job(t, n, m, s, sets) for t in types for n in sizes for m in need for s in seeds]
 
 
-def spec_of(types, sizes, models, seeds) -> dict[str, Any]:
+def spec_of(types, sizes, models, seeds, overrides: Sequence[str] = ()) -> dict[str, Any]:
     from swarm_mj.sim.simulate import versions
 
     return {
         "base": BASE,
+        "set": list(overrides),
         "fields": {"pillars": PILLARS, "wall": WALL, "maze": MAZE},
         "types": list(types),
         "sizes": list(sizes),
@@ -296,7 +304,7 @@ SPEC_FILE = "study.json"
 
 
 def _check_out(out: Path, spec: dict[str, Any], force: bool) -> None:
-    """`out` is new, or holds this study's (same BASE, fields and versions):
+    """`out` is new, or holds this study's (same BASE, --set, fields and versions):
     its rows are reused; another study's is refused in one line."""
     if out.exists() and not out.is_dir():
         raise ScenarioError(f"--out {out}: exists and is not a folder")
@@ -309,9 +317,9 @@ def _check_out(out: Path, spec: dict[str, Any], force: bool) -> None:
         old = json.loads(saved.read_text())
     except ValueError:
         old = {}
-    same = json.loads(json.dumps({k: spec[k] for k in ("base", "fields", "versions")}))
+    same = json.loads(json.dumps({k: spec[k] for k in ("base", "set", "fields", "versions")}))
     for key, value in same.items():
-        if old.get(key) != value:
+        if old.get(key, [] if key == "set" else None) != value:
             raise ScenarioError(
                 f"--out {out}: holds a study with other {key} (use another --out, or --force)"
             )
@@ -333,6 +341,7 @@ def run_study(
     sizes: Iterable[int] = SIZES,
     models: Iterable[str] = MODELS,
     seeds: Iterable[int] | str = range(50),
+    overrides: Sequence[str] = (),
     out: str | Path | None = None,
     workers: int | None = None,
     backend: str = "auto",
@@ -343,7 +352,8 @@ def run_study(
 ) -> StudyResult:
     """Fly every (type, N, model, seed) and summarise (module docstring).
     backend: "ray", "local" (processes), "serial" (this process), or "auto"
-    (Ray when installed or when `address` is given, else local)."""
+    (Ray when installed or when `address` is given, else local). overrides:
+    KEY=VALUE items set on every run's scenario (the --set of `swarm-mj run`)."""
     types = check_choice("--types", types, TYPES, "field type")
     models = check_choice("--models", models, model_names(), "model")
     sizes = check_sizes(sizes)
@@ -352,11 +362,12 @@ def run_study(
         raise ScenarioError(f"--workers: expected a positive integer, got {workers!r}")
     if backend not in ("auto", "ray", "local", "serial"):
         raise ScenarioError(f"backend: expected auto, ray, local or serial, got {backend!r}")
-    jobs = jobs_for(types, sizes, models, seeds)
+    overrides = tuple(overrides)
+    jobs = jobs_for(types, sizes, models, seeds, overrides)
     for kind in types:  # every field can be built (one line naming the key if not)
         for s in seeds:
-            build(kind, max(sizes), s)
-    spec = spec_of(types, sizes, models, seeds)
+            build(kind, max(sizes), s, overrides)
+    spec = spec_of(types, sizes, models, seeds, overrides)
     if out is not None:
         out = Path(out)
         _check_out(out, spec, force)
