@@ -68,9 +68,12 @@ def check_stalled_at_the_wall(result):
     assert m["stalled_at"] - m["last_progress"] == window
     assert m["time_s"] == pytest.approx(done * s.planner.dt)
     # Nothing progressed over the window: the leader got no nearer the goal by
-    # the tolerance than it was at the last progress, and it is at the wall.
+    # the tolerance than its best at the last progress (at most its nearest
+    # before: a gain in shape restarts the clock, not the leader's best), and
+    # it is at the wall.
     d = leader_goal_distance(result)
-    assert d[m["last_progress"] : done + 1].min() >= d[m["last_progress"]] - PROGRESS_DISTANCE
+    best = d[: m["last_progress"] + 1].min()
+    assert d[m["last_progress"] : done + 1].min() >= best - PROGRESS_DISTANCE
     leader = int(t["leader"][-1])
     assert WALL_FACE - 1.0 < t["positions"][-1, leader, 0] < WALL_FACE
     assert d[-1] > 10.0

@@ -70,6 +70,7 @@ class Method(SwarmPlanner):
         # The time-varying pattern: a single file along the leader's trail.
         self.single_file = False
         self.file_order: np.ndarray | None = None
+        self.file_arc = np.full(self.n, np.nan)  # m back along the trail; NaN: not in it
         self.file_heading = np.array([1.0, 0.0, 0.0])
         self.trail: list[np.ndarray] = []
         self.clear_for = 0
@@ -87,7 +88,10 @@ class Method(SwarmPlanner):
         if self.scenario.mission.kind == "aggregation":
             wanted = consensus.aggregation_step(x, obs.graph, leader, target)
         else:
-            wanted, push = self.wanted(x, slots, obs.graph, target, push)
+            graph = self._file_links(obs.graph) if self.single_file else obs.graph
+            wanted, push = self.wanted(x, slots, graph, target, push)
+            if self.single_file:
+                self._led_by_the_pattern(x, wanted, slots, obs)
         steps = repulsion.prioritised_step(wanted - x, push, obs.max_step)
         steps[leader] = repulsion.clip_norm(target - x[leader], obs.max_step)
         steps[~obs.active] = 0.0  # a lost vehicle no longer follows the plan (eq 2)
@@ -130,10 +134,15 @@ class Method(SwarmPlanner):
         commanded = x if obs.waypoints is None else obs.waypoints
         arrived = self._parked(commanded, target) and self._pattern_clear(target, obs)
         released = self._ways_clear(x, target, obs) if arrived else np.zeros(self.n, bool)
+        # The file holds while agents are cut off from the leader: it leads
+        # them back (`_led_by_the_pattern`), where eq 2 would hold them.
+        cut_off = self.single_file and bool(self._cut_off(obs.graph).any())
         if near and not released[self.active].all():
             self.clear_for = 0
             if not self.single_file or self.file_order[0] != self.leader:
                 self._start_file(x)
+        elif cut_off:
+            self.clear_for = 0
         elif self.single_file:
             self.clear_for += 1
             if self.clear_for >= pl.reshape_hold:
@@ -146,7 +155,53 @@ class Method(SwarmPlanner):
         order = self.file_order[~released[self.file_order]]
         ranks = np.arange(order.size) * self.scenario.swarm.spacing
         slots[order] = _along_trail(np.asarray(self.trail), ranks, self.file_heading)
+        self.file_arc[:] = np.nan  # the released and the leader
+        self.file_arc[order[1:]] = ranks[1:]
         return slots
+
+    def _file_links(self, graph: Graph) -> Graph:
+        """The links a file flies on: a follower in it hears only those ahead
+        of it (the leader, the agents let go to their slots, the file ahead);
+        the let-go hear the leader and each other. With every link,
+        consensus made the file one rigid, translated copy of the trail: the
+        agents held by a pillar held back those ahead of them, and the file
+        stopped, leader parked at the goal (pillars, N = 8, seeds 0 and 15)."""
+        rank = np.where(np.isnan(self.file_arc), 0.5, self.file_arc + 1.0)
+        rank[self.leader] = 0.0
+        return graph.subgraph(rank[graph.dst] <= rank[graph.src])
+
+    def _cut_off(self, graph: Graph) -> np.ndarray:
+        """(N,) bool: active agents with no chain of links to the leader."""
+        labels = topology.component_labels(graph)
+        return (labels != labels[self.leader]) & self.active
+
+    def _led_by_the_pattern(
+        self, x: np.ndarray, wanted: np.ndarray, slots: np.ndarray, obs: Observation
+    ) -> None:
+        """In place, while the file is in force. The pattern the leader imposes
+        is known to all; only the agreement on it needs links. Two followers
+        are led by it rather than by consensus:
+        - one in the file whose straight way to where consensus sends it does
+          not keep the safety distance: one spacing up the leader's trail
+          from where it is. Pressed against the obstacle, it stayed there
+          (obstacle study, ideal, N = 8: wall seeds 10, 16, 18, maze 10);
+        - one cut off from the leader, with no chain of links to it (eq 2, or
+          its group's own agreement, would hold it): let go from the file,
+          straight to its slot (that way is clear: it is why it was let go);
+          in the file, up the trail (pillars seed 16)."""
+        cut_off = self._cut_off(obs.graph)
+        in_file = ~np.isnan(self.file_arc)
+        let_go = cut_off & ~in_file
+        wanted[let_go] = slots[let_go]
+        followers = np.flatnonzero(in_file & self.active)
+        blocked = ~self._clear(x[followers], wanted[followers], obs.obstacles)
+        lone = followers[blocked | cut_off[followers]]
+        if not lone.size:
+            return
+        trail, spacing = np.asarray(self.trail), self.scenario.swarm.spacing
+        behind = _arc_on_trail(trail, x[lone], self.file_heading)
+        arcs = np.maximum(self.file_arc[lone], behind - spacing)
+        wanted[lone] = _along_trail(trail, arcs, self.file_heading)
 
     def _parked(self, x: np.ndarray, target: np.ndarray) -> bool:
         """The leader's waypoint (`x`: obs.waypoints, (N, 3)) is its target. Not
@@ -169,11 +224,15 @@ class Method(SwarmPlanner):
     def _ways_clear(self, x: np.ndarray, target: np.ndarray, obs: Observation) -> np.ndarray:
         """(N,) bool: the agent's straight segment to its slot of the nominal
         pattern on the leader's target keeps the safety distance from obstacles."""
-        slots = self._pattern_on(target, obs)
+        return self._clear(x, self._pattern_on(target, obs), obs.obstacles)
+
+    def _clear(self, a: np.ndarray, b: np.ndarray, obstacles) -> np.ndarray:
+        """(R,) bool: the straight segments a -> b ((R, 3) each) keep the
+        safety distance from `obstacles`."""
         u = np.linspace(0.0, 1.0, _WAY_SAMPLES)[:, None, None]
-        points = (x + u * (slots - x)).reshape(-1, 3)  # (S * N, 3)
-        _, d = nearest_points(points, obs.obstacles)
-        closest = d.min(axis=1, initial=np.inf).reshape(_WAY_SAMPLES, self.n).min(axis=0)
+        points = (a + u * (b - a)).reshape(-1, 3)  # (S * R, 3)
+        _, d = nearest_points(points, obstacles)
+        closest = d.min(axis=1, initial=np.inf).reshape(_WAY_SAMPLES, len(a)).min(axis=0)
         return closest >= self.scenario.swarm.safety_distance
 
     def _start_file(self, x: np.ndarray) -> None:
@@ -302,6 +361,24 @@ def _horizontal_unit(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     h = np.array([v[0], v[1], 0.0])
     norm = np.sqrt(h.dot(h))  # np.linalg.norm(h) without its checks: the same bits
     return h / norm if norm > 1e-9 else fallback
+
+
+def _arc_on_trail(trail: np.ndarray, points: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """(R,) arc lengths back along `trail` (T, 3, oldest first) from its newest
+    point to its point nearest each of `points` (R, 3); past its oldest point
+    the trail goes on straight back along -heading, as in `_along_trail`."""
+    back = trail[::-1]
+    start = back
+    end = np.concatenate([back[1:], back[-1:] - heading])  # the last: the straight way on
+    seg = np.linalg.norm(end - start, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg[:-1])])
+    d = end - start
+    u = np.einsum("rsk,sk->rs", points[:, None, :] - start, d) / np.maximum(seg, 1e-12) ** 2
+    u = np.clip(u, 0.0, np.r_[np.ones(seg.size - 1), np.inf])
+    gap = np.linalg.norm(points[:, None, :] - (start + u[..., None] * d), axis=2)
+    k = np.argmin(gap, axis=1)
+    u_k = u[np.arange(points.shape[0]), k]
+    return cum[k] + u_k * seg[k]
 
 
 def _along_trail(trail: np.ndarray, arc: np.ndarray, heading: np.ndarray) -> np.ndarray:

@@ -581,7 +581,9 @@ def markdown(summary, fails) -> str:
             f"| {_num(c['final_error_median'], '.3f')} | {_num(c['final_error_max'], '.3f')} "
             f"| {ratio} | {_num(c['min_clearance'], '.3f')} |"
         )
-    lines += ["", f"Failing runs: {len(fails)}", ""]
+    lines += ["", f"Failing runs: {len(fails)}"]
+    if fails:
+        lines.append("")
     for f in fails:
         lines.append(
             f"- {f['type']} N={f['agents']} {f['model']} seed {f['seed']}: {'; '.join(f['cause'])}"
