@@ -1,8 +1,8 @@
-"""The single file's rules against deadlock at N >= 8 (issue 16; docs/methods.md,
-"Narrow passages"): a follower in the file hears forward, an agent cut off
-from the leader is led by the pattern, and a blocked follower heads up the
-trail. Each rule is held on the study field it was found on, and the trail's
-geometry in closed form."""
+"""The single file's rules against deadlock (issue 16; docs/methods.md,
+"Narrow passages"): the file starts at its head, a follower in it hears
+forward, an agent cut off from the leader is led by the pattern, and a
+blocked follower heads up the trail. Each rule is held on a study field it
+was needed on, and the trail's geometry in closed form."""
 
 from __future__ import annotations
 
@@ -26,17 +26,20 @@ def _succeeded(m) -> bool:
     return m["status"] == "ok" and m["goal_reached"] and formed and not hits
 
 
-# Study fields (ideal, N = 8) each rule was needed on: the run stalls with
-# the rule switched off (docs/methods.md, "Narrow passages").
+# Study fields (ideal) each rule was needed on: the run stalls with the rule
+# switched off (docs/methods.md, "Narrow passages").
 NEEDS = [
-    ("blocked", "wall", 10),  # a follower pressed against the wall
-    ("cut off", "pillars", 16),  # followers out of the leader's reach held by eq 2
-    ("hears forward", "pillars", 15),  # agents held by pillars held back the file
+    ("blocked", "wall", 8, 10),  # a follower pressed against the wall
+    ("cut off", "pillars", 8, 16),  # followers out of the leader's reach held by eq 2
+    ("hears forward", "pillars", 8, 0),  # agents held by pillars held back the file
+    ("leader starts", "pillars", 6, 36),  # files started and ended before the field
 ]
 
 
 def _switched_off(rule: str, monkeypatch) -> None:
-    if rule == "hears forward":
+    if rule == "leader starts":  # any agent within range starts the file, as before
+        monkeypatch.setattr(methods.Method, "_leader_near", lambda self, obs: True)
+    elif rule == "hears forward":
         monkeypatch.setattr(methods.Method, "_file_links", lambda self, graph: graph)
     elif rule == "cut off":
         monkeypatch.setattr(methods.Method, "_cut_off", lambda self, graph: np.zeros(self.n, bool))
@@ -52,19 +55,20 @@ def _switched_off(rule: str, monkeypatch) -> None:
 
 
 @pytest.mark.parametrize(
-    ("kind", "seed"), [("wall", 10), ("pillars", 16), ("pillars", 15), ("maze", 10)]
+    ("kind", "agents", "seed"),
+    [("wall", 8, 10), ("pillars", 8, 16), ("pillars", 8, 0), ("maze", 8, 10), ("pillars", 6, 36)],
 )
-def test_an_eight_agent_file_gets_through_the_field_it_once_stalled_in(kind, seed):
-    m = _fly(kind, 8, seed)
+def test_a_file_gets_through_the_field_it_once_stalled_in(kind, agents, seed):
+    m = _fly(kind, agents, seed)
     assert _succeeded(m), (m["status"], m["goal_reached"], m["formation_error_final"])
 
 
-@pytest.mark.parametrize(("rule", "kind", "seed"), NEEDS)
-def test_without_the_rule_the_file_stalls_there(rule, kind, seed, monkeypatch):
+@pytest.mark.parametrize(("rule", "kind", "agents", "seed"), NEEDS)
+def test_without_the_rule_the_file_stalls_there(rule, kind, agents, seed, monkeypatch):
     """The same field with one rule switched off stalls: the test above holds
     the rules, not the fields."""
     _switched_off(rule, monkeypatch)
-    m = _fly(kind, 8, seed)
+    m = _fly(kind, agents, seed)
     assert m["status"] == "stalled" and not _succeeded(m)
 
 

@@ -137,7 +137,8 @@ class Method(SwarmPlanner):
         # The file holds while agents are cut off from the leader: it leads
         # them back (`_led_by_the_pattern`), where eq 2 would hold them.
         cut_off = self.single_file and bool(self._cut_off(obs.graph).any())
-        if near and not released[self.active].all():
+        starts = self.single_file or self._leader_near(obs)
+        if near and not released[self.active].all() and starts:
             self.clear_for = 0
             if not self.single_file or self.file_order[0] != self.leader:
                 self._start_file(x)
@@ -165,7 +166,7 @@ class Method(SwarmPlanner):
         the let-go hear the leader and each other. With every link,
         consensus made the file one rigid, translated copy of the trail: the
         agents held by a pillar held back those ahead of them, and the file
-        stopped, leader parked at the goal (pillars, N = 8, seeds 0 and 15)."""
+        stopped, leader parked at the goal (pillars, N = 8, seed 0)."""
         rank = np.where(np.isnan(self.file_arc), 0.5, self.file_arc + 1.0)
         rank[self.leader] = 0.0
         return graph.subgraph(rank[graph.dst] <= rank[graph.src])
@@ -202,6 +203,17 @@ class Method(SwarmPlanner):
         behind = _arc_on_trail(trail, x[lone], self.file_heading)
         arcs = np.maximum(self.file_arc[lone], behind - spacing)
         wanted[lone] = _along_trail(trail, arcs, self.file_heading)
+
+    def _leader_near(self, obs: Observation) -> bool:
+        """The leader, the file's head, is within reshape_range of an obstacle:
+        the file starts then, not when any agent is. Started by an agent
+        ahead of the leader, the file drew every agent back behind it, out of
+        range; it ended, formed again as they closed in, and the random
+        switches between files churned the swarm in front of the obstacles
+        until it stalled (obstacle study, ideal: pillars seed 36 at N = 6,
+        seed 1 at N = 8)."""
+        nearest = obs.obstacle_distance[self.leader].min(initial=np.inf)
+        return bool(nearest < self.scenario.planner.reshape_range)
 
     def _parked(self, x: np.ndarray, target: np.ndarray) -> bool:
         """The leader's waypoint (`x`: obs.waypoints, (N, 3)) is its target. Not

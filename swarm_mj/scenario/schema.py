@@ -390,7 +390,12 @@ class PlannerSpec:
         True, doc="fly single file while obstacles are near (time-varying pattern)"
     )
     reshape_range: float = real(
-        3.0, positive=True, hi=1e4, unit="m", doc="obstacle distance that triggers the single file"
+        3.0,
+        positive=True,
+        hi=1e4,
+        unit="m",
+        doc="the leader's obstacle distance that starts the single file (it holds while any "
+        "agent is this near)",
     )
     reshape_hold: int = integer(
         10, lo=0, hi=1_000_000, doc="iterations clear of obstacles before the pattern is restored"
