@@ -14,16 +14,16 @@ from swarm_mj.planning import methods
 from swarm_mj.planning.topology import Graph
 from swarm_mj.sim.simulate import simulate
 from swarm_mj.studies import obstacle_study as study
+from swarm_mj.studies import sweeps
 
 
 def _fly(kind: str, agents: int, seed: int):
     return simulate(study.build(kind, agents, seed), "ideal").metrics
 
 
-def _succeeded(m) -> bool:
-    hits = sum(m["collisions"][k] for k in ("agent_agent", "agent_obstacle", "ground"))
-    formed = m["formation_error_final"] < study.SUCCESS_ERROR
-    return m["status"] == "ok" and m["goal_reached"] and formed and not hits
+def _missed(m) -> list[str]:
+    """What the run missed of the study's bar (`obstacle_study.failed_criteria`)."""
+    return study.failed_criteria(sweeps.row_from_metrics(m))
 
 
 # Study fields (ideal) each rule was needed on: the run stalls with the rule
@@ -60,7 +60,7 @@ def _switched_off(rule: str, monkeypatch) -> None:
 )
 def test_a_file_gets_through_the_field_it_once_stalled_in(kind, agents, seed):
     m = _fly(kind, agents, seed)
-    assert _succeeded(m), (m["status"], m["goal_reached"], m["formation_error_final"])
+    assert not _missed(m), _missed(m)
 
 
 @pytest.mark.parametrize(("rule", "kind", "agents", "seed"), NEEDS)
@@ -69,7 +69,7 @@ def test_without_the_rule_the_file_stalls_there(rule, kind, agents, seed, monkey
     the rules, not the fields."""
     _switched_off(rule, monkeypatch)
     m = _fly(kind, agents, seed)
-    assert m["status"] == "stalled" and not _succeeded(m)
+    assert m["status"] == "stalled" and _missed(m)
 
 
 def test_arc_on_trail_inverts_along_trail():
@@ -124,4 +124,4 @@ def test_the_built_in_corridor_re_forms_past_its_gap_at_any_size(agents, model):
     stalled with the file still strung out behind the gap."""
     overrides = {"swarm.agents": agents, "iterations": 900}
     m = swarm_mj.simulate("corridor", model=model, overrides=overrides).metrics
-    assert _succeeded(m), (m["status"], m["goal_reached"], m["formation_error_final"])
+    assert not _missed(m), _missed(m)

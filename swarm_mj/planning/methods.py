@@ -375,31 +375,35 @@ def _horizontal_unit(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     return h / norm if norm > 1e-9 else fallback
 
 
+def _backwards(trail: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`trail` (T, 3, oldest first) newest first, and each point's arc length
+    back from the newest (T,)."""
+    back = trail[::-1]
+    seg = np.linalg.norm(np.diff(back, axis=0), axis=1)
+    return back, np.concatenate([[0.0], np.cumsum(seg)])
+
+
 def _arc_on_trail(trail: np.ndarray, points: np.ndarray, heading: np.ndarray) -> np.ndarray:
     """(R,) arc lengths back along `trail` (T, 3, oldest first) from its newest
     point to its point nearest each of `points` (R, 3); past its oldest point
     the trail goes on straight back along -heading, as in `_along_trail`."""
-    back = trail[::-1]
+    back, cum = _backwards(trail)
+    # Segments back[s] -> back[s + 1], then the straight way on (unbounded, unit length).
     start = back
-    end = np.concatenate([back[1:], back[-1:] - heading])  # the last: the straight way on
-    seg = np.linalg.norm(end - start, axis=1)
-    cum = np.concatenate([[0.0], np.cumsum(seg[:-1])])
-    d = end - start
+    d = np.concatenate([np.diff(back, axis=0), -heading[None]])
+    seg = np.append(np.diff(cum), 1.0)
     u = np.einsum("rsk,sk->rs", points[:, None, :] - start, d) / np.maximum(seg, 1e-12) ** 2
     u = np.clip(u, 0.0, np.r_[np.ones(seg.size - 1), np.inf])
     gap = np.linalg.norm(points[:, None, :] - (start + u[..., None] * d), axis=2)
     k = np.argmin(gap, axis=1)
-    u_k = u[np.arange(points.shape[0]), k]
-    return cum[k] + u_k * seg[k]
+    return cum[k] + u[np.arange(points.shape[0]), k] * seg[k]
 
 
 def _along_trail(trail: np.ndarray, arc: np.ndarray, heading: np.ndarray) -> np.ndarray:
     """Points (R, 3) at arc lengths `arc` (R,) back along `trail` (T, 3, oldest first)
     from its newest point; beyond its oldest point the trail is extended
     straight back along -heading."""
-    back = trail[::-1]
-    seg = np.linalg.norm(np.diff(back, axis=0), axis=1)
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    back, cum = _backwards(trail)
     out = np.empty((arc.size, 3))
     for axis in range(3):
         out[:, axis] = np.interp(arc, cum, back[:, axis])
