@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 import swarm_mj
-from swarm_mj.planning import methods
+from swarm_mj.planning import leader, methods
+from swarm_mj.planning.obstacles import ObstacleSet
+from swarm_mj.planning.planner import Planner, obstacle_set
 from swarm_mj.planning.topology import Graph
 from swarm_mj.sim.simulate import simulate
 from swarm_mj.studies import obstacle_study as study
@@ -29,10 +31,13 @@ def _missed(m) -> list[str]:
 # Study fields (ideal) each rule was needed on: the run stalls with the rule
 # switched off (docs/methods.md, "Narrow passages").
 NEEDS = [
-    ("blocked", "wall", 8, 10),  # a follower pressed against the wall
+    ("blocked", "pillars", 16, 22),  # a follower pressed against a pillar
     ("cut off", "pillars", 8, 16),  # followers out of the leader's reach held by eq 2
     ("hears forward", "pillars", 8, 0),  # agents held by pillars held back the file
     ("leader starts", "pillars", 6, 36),  # files started and ended before the field
+    # the file heard the let-go's offsets from their slots at the goal, tens of
+    # metres, and flew back down the trail (N = 16)
+    ("not the let-go", "pillars", 16, 0),
 ]
 
 
@@ -41,22 +46,31 @@ def _switched_off(rule: str, monkeypatch) -> None:
         monkeypatch.setattr(methods.Method, "_leader_near", lambda self, obs: True)
     elif rule == "hears forward":
         monkeypatch.setattr(methods.Method, "_file_links", lambda self, graph: graph)
+    elif rule == "not the let-go":  # a follower in the file hears all ahead, let-go too
+        monkeypatch.setattr(methods.Method, "_file_links", _hears_all_ahead)
     elif rule == "cut off":
         monkeypatch.setattr(methods.Method, "_cut_off", lambda self, graph: np.zeros(self.n, bool))
     else:  # every follower's way counts as clear while the pattern leads
         led = methods.Method._led_by_the_pattern
 
-        def unblocked(self, x, wanted, slots, obs):
+        def unblocked(self, x, wanted, slots, graph, obs):
             with monkeypatch.context() as m:
                 m.setattr(methods.Method, "_clear", lambda self, a, b, o: np.ones(len(a), bool))
-                led(self, x, wanted, slots, obs)
+                led(self, x, wanted, slots, graph, obs)
 
         monkeypatch.setattr(methods.Method, "_led_by_the_pattern", unblocked)
 
 
+def _hears_all_ahead(self, graph):
+    rank = np.where(np.isnan(self.file_arc), 0.5, self.file_arc + 1.0)
+    rank[self.leader] = 0.0
+    return graph.subgraph(rank[graph.dst] <= rank[graph.src])
+
+
 @pytest.mark.parametrize(
     ("kind", "agents", "seed"),
-    [("wall", 8, 10), ("pillars", 8, 16), ("pillars", 8, 0), ("maze", 8, 10), ("pillars", 6, 36)],
+    [("wall", 8, 10), ("pillars", 8, 16), ("pillars", 8, 0), ("maze", 8, 10), ("pillars", 6, 36)]
+    + [("pillars", 16, 0), ("pillars", 16, 2)],
 )
 def test_a_file_gets_through_the_field_it_once_stalled_in(kind, agents, seed):
     m = _fly(kind, agents, seed)
@@ -102,18 +116,33 @@ def _complete(n: int) -> Graph:
     return Graph.from_pairs(n, i, j)
 
 
-def test_in_the_file_a_follower_hears_only_those_ahead():
-    # Leader 0; agent 3 let go to its slot; the file: 1 (1.5 m back), 2 (3 m).
-    stub = _Stub(4, 0, np.array([np.nan, 1.5, 3.0, np.nan]))
-    g = stub._file_links(_complete(4))
-    hears = {a: set(g.dst[g.src == a].tolist()) for a in range(4)}
-    assert hears[1] == {0, 3} and hears[2] == {0, 1, 3} and hears[3] == {0}
+def test_in_the_file_a_follower_hears_only_the_file_ahead():
+    # Leader 0; agents 3 and 4 let go to their slots; the file: 1 (1.5 m back), 2 (3 m).
+    stub = _Stub(5, 0, np.array([np.nan, 1.5, 3.0, np.nan, np.nan]))
+    g = stub._file_links(_complete(5))
+    hears = {a: set(g.dst[g.src == a].tolist()) for a in range(5)}
+    assert hears == {0: set(), 1: {0}, 2: {0, 1}, 3: {0, 4}, 4: {0, 3}}
 
 
 def test_cut_off_is_no_chain_of_links_to_the_leader():
     g = Graph.from_pairs(5, np.array([0, 2]), np.array([1, 3]))  # 0-1, 2-3, 4 alone
     np.testing.assert_array_equal(
         _Stub(5, 0, np.full(5, np.nan))._cut_off(g), [False, False, True, True, True]
+    )
+
+
+def test_cut_off_follows_who_hears_whom():
+    """A chain counts only the way messages flow: 3 speaks to 0 and 2 hears 3,
+    but 3 hears no one (an agent hears its edges' dst)."""
+    g = Graph(4, np.array([0, 1, 2]), np.array([3, 0, 3]))  # 0 and 2 hear 3, 1 hears 0
+    np.testing.assert_array_equal(
+        _Stub(4, 0, np.full(4, np.nan))._cut_off(g), [False, False, True, True]
+    )
+    # The file's links, end to end: 2 (6 m back) hears only 1 (3 m), out of the leader's range.
+    stub = _Stub(3, 0, np.array([np.nan, 3.0, 6.0]))
+    np.testing.assert_array_equal(
+        stub._cut_off(stub._file_links(Graph.from_pairs(3, np.array([1]), np.array([2])))),
+        [False, True, True],
     )
 
 
@@ -125,3 +154,56 @@ def test_the_built_in_corridor_re_forms_past_its_gap_at_any_size(agents, model):
     overrides = {"swarm.agents": agents, "iterations": 900}
     m = swarm_mj.simulate("corridor", model=model, overrides=overrides).metrics
     assert not _missed(m), _missed(m)
+
+
+# --- the lead at the goal (planning/leader.py `fitting`) -----------------------
+
+
+def test_a_pattern_fits_at_the_goal_where_every_slot_clears_the_obstacles():
+    """A row of three slots 1 m apart, goal at the origin, a 1 m box whose face
+    is at x = -2.5: with agent 2's slot on the goal the row reaches x = -2,
+    0.5 m from the face; with agent 1's, x = -1 (1.5 m); agent 0's, x = 0."""
+    slots = np.array([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0]])
+    box = ObstacleSet(
+        np.array([[-3.0, 0, 0]]), np.full((1, 3), 0.5), np.zeros((0, 3)), np.zeros(0), np.zeros(0)
+    )
+    goal = np.zeros(3)
+    np.testing.assert_array_equal(leader.fitting(goal, slots, box, 0.8), [True, True, False])
+    np.testing.assert_array_equal(leader.fitting(goal, slots, box, 1.6), [True, False, False])
+    # Blocks of candidates give the same answer as one.
+    many = np.c_[np.arange(40.0), np.zeros((40, 2))]
+    whole = leader.fitting(goal, many, box, 0.8)
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(leader, "_FIT_POINTS", 100)
+        np.testing.assert_array_equal(leader.fitting(goal, many, box, 0.8), whole)
+    np.testing.assert_array_equal(np.flatnonzero(whole), [0, 1])  # the rest reach the box
+
+
+def test_the_lead_goes_only_to_agents_whose_pattern_fits_at_the_goal():
+    """Pillars, N = 16, seed 1: agents 3, 7, 11 and 15 (the pattern's far
+    column) put it over a pillar from the goal. The designated leader then
+    hands over at once (with a warning), and the random switches never draw
+    them."""
+    sc = study.build("pillars", 16, 1)
+    fits = leader.fitting(
+        np.array(study.GOAL), _planner(sc).slots, obstacle_set(sc), _planner(sc).eps_obstacle
+    )
+    assert fits.sum() == 12 and not fits[15]
+    r = simulate(study.build("pillars", 16, 1, ["leader.id=15"]), "ideal")
+    assert set(np.unique(r.trajectory["leader"])) <= set(np.flatnonzero(fits))
+    assert r.metrics["leader_switches"] > 0
+    assert any(w.startswith("leader.id: with agent 15's slot") for w in r.metrics["warnings"])
+    assert not _missed(r.metrics), _missed(r.metrics)
+
+
+def test_with_any_leader_drawn_the_file_stalls_at_the_goal(monkeypatch):
+    """The same field with every agent allowed to lead: a leader of the far
+    column parks at the goal, its pattern over a pillar, and the file never
+    releases."""
+    monkeypatch.setattr(Planner, "_fitting_leaders", lambda self: np.ones(self.n, bool))
+    m = _fly("pillars", 16, 1)
+    assert m["status"] == "stalled" and _missed(m)
+
+
+def _planner(sc) -> Planner:
+    return Planner(sc, np.zeros((sc.agents, 3)), np.random.default_rng(0))

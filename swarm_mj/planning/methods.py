@@ -91,7 +91,7 @@ class Method(SwarmPlanner):
             graph = self._file_links(obs.graph) if self.single_file else obs.graph
             wanted, push = self.wanted(x, slots, graph, target, push)
             if self.single_file:
-                self._led_by_the_pattern(x, wanted, slots, obs)
+                self._led_by_the_pattern(x, wanted, slots, graph, obs)
         steps = repulsion.prioritised_step(wanted - x, push, obs.max_step)
         steps[leader] = repulsion.clip_norm(target - x[leader], obs.max_step)
         steps[~obs.active] = 0.0  # a lost vehicle no longer follows the plan (eq 2)
@@ -136,7 +136,7 @@ class Method(SwarmPlanner):
         released = self._ways_clear(x, target, obs) if arrived else np.zeros(self.n, bool)
         # The file holds while agents are cut off from the leader: it leads
         # them back (`_led_by_the_pattern`), where eq 2 would hold them.
-        cut_off = self.single_file and bool(self._cut_off(obs.graph).any())
+        cut_off = self.single_file and bool(self._cut_off(self._file_links(obs.graph)).any())
         starts = self.single_file or self._leader_near(obs)
         if near and not released[self.active].all() and starts:
             self.clear_for = 0
@@ -161,23 +161,32 @@ class Method(SwarmPlanner):
         return slots
 
     def _file_links(self, graph: Graph) -> Graph:
-        """The links a file flies on: a follower in it hears only those ahead
-        of it (the leader, the agents let go to their slots, the file ahead);
-        the let-go hear the leader and each other. With every link,
-        consensus made the file one rigid, translated copy of the trail: the
-        agents held by a pillar held back those ahead of them, and the file
-        stopped, leader parked at the goal (pillars, N = 8, seed 0)."""
-        rank = np.where(np.isnan(self.file_arc), 0.5, self.file_arc + 1.0)
+        """The links a file flies on: a follower in it hears only the leader
+        and the file ahead of it; the agents let go to their slots hear the
+        leader and each other. With every link, consensus made the file one
+        rigid, translated copy of the trail: the agents held by a pillar held
+        back those ahead of them, and the file stopped, leader parked at the
+        goal (pillars, N = 8, seed 0). Hearing the let-go, the file took on
+        their offsets from their slots at the goal, tens of metres at N = 16,
+        and flew back down the trail (pillars, N = 16, seed 0)."""
+        in_file = ~np.isnan(self.file_arc)
+        let_go = ~in_file
+        let_go[self.leader] = False
+        rank = np.where(in_file, self.file_arc + 1.0, 0.5)
         rank[self.leader] = 0.0
-        return graph.subgraph(rank[graph.dst] <= rank[graph.src])
+        keep = (rank[graph.dst] <= rank[graph.src]) & ~(in_file[graph.src] & let_go[graph.dst])
+        return graph.subgraph(keep)
 
     def _cut_off(self, graph: Graph) -> np.ndarray:
-        """(N,) bool: active agents with no chain of links to the leader."""
-        labels = topology.component_labels(graph)
-        return (labels != labels[self.leader]) & self.active
+        """(N,) bool: active agents with no chain of links, as `graph`'s
+        messages flow, from the leader. Judged on the links the swarm flies
+        on (`_file_links` in the file): on every link in range, the file,
+        strung out of the leader's range, counted as reached through the
+        let-go it no longer hears, and stood still (pillars, N = 16)."""
+        return ~topology.reached_from(graph, self.leader) & self.active
 
     def _led_by_the_pattern(
-        self, x: np.ndarray, wanted: np.ndarray, slots: np.ndarray, obs: Observation
+        self, x: np.ndarray, wanted: np.ndarray, slots: np.ndarray, graph: Graph, obs: Observation
     ) -> None:
         """In place, while the file is in force. The pattern the leader imposes
         is known to all; only the agreement on it needs links. Two followers
@@ -190,7 +199,7 @@ class Method(SwarmPlanner):
           its group's own agreement, would hold it): let go from the file,
           straight to its slot (that way is clear: it is why it was let go);
           in the file, up the trail (pillars seed 16)."""
-        cut_off = self._cut_off(obs.graph)
+        cut_off = self._cut_off(graph)
         in_file = ~np.isnan(self.file_arc)
         let_go = cut_off & ~in_file
         wanted[let_go] = slots[let_go]

@@ -137,7 +137,9 @@ class Planner:
 
         x0 = np.asarray(initial_positions, dtype=float)
         self.iteration = 0
-        self.leader = scenario.leader.id
+        self.notes: list[str] = []  # what the run's warnings must tell (the lead's changes)
+        self.may_lead = self._fitting_leaders()
+        self.leader = self._first_leader(scenario.leader.id)
         self.active = np.ones(self.n, dtype=bool)
         self.offset = np.zeros(3)  # hand-over offset added to the mission reference
         self.anchor = x0[self.leader].copy()  # formation mission: the held point
@@ -169,11 +171,52 @@ class Planner:
 
     # ------------------------------------------------------------------ roles
 
+    def _fitting_leaders(self) -> np.ndarray:
+        """(N,) bool: the agents that may lead. On a goal mission past known
+        obstacles, those whose slot put on the goal keeps the pattern out of
+        obstacle repulsion, where the swarm can re-form; else all. A leader
+        drawn at random whose pattern overlapped a pillar parked at the goal
+        with the file strung out behind it for good (obstacle study, N = 16:
+        27 of 150 fields)."""
+        ms, everyone = self.scenario.mission, np.ones(self.n, dtype=bool)
+        if ms.kind != "goal" or not self.obstacles.count or self.scenario.swarm.formation == "none":
+            return everyone
+        goal = np.asarray(ms.goal, float)
+        fits = leader.fitting(goal, self.slots, self.obstacles, self.eps_obstacle)
+        if not fits.any():
+            self.notes.append(
+                "mission.goal: with any agent's slot on the goal, the pattern comes within "
+                f"planner.obstacle_range ({self.eps_obstacle:g} m) of an obstacle: the swarm "
+                "cannot re-form there"
+            )
+            return everyone
+        return fits
+
+    def _first_leader(self, designated: int) -> int:
+        """`leader.id`, or, when its pattern does not fit at the goal, the agent
+        that may lead whose slot is nearest its slot (lowest id on ties)."""
+        if self.may_lead[designated]:
+            return designated
+        candidates = np.flatnonzero(self.may_lead)
+        gap = topology.row_norms(self.slots[candidates] - self.slots[designated])
+        chosen = int(candidates[np.argmin(gap)])
+        self.notes.append(
+            f"leader.id: with agent {designated}'s slot on mission.goal the pattern comes "
+            f"within planner.obstacle_range ({self.eps_obstacle:g} m) of an obstacle; "
+            f"agent {chosen} leads instead"
+        )
+        return chosen
+
+    def _candidates(self) -> np.ndarray:
+        """(N,) bool: the active agents that may lead (any active one when none may)."""
+        allowed = self.active & self.may_lead
+        return allowed if allowed.any() else self.active
+
     def lose_agent(self, agent: int, positions: np.ndarray) -> None:
         """Remove an agent (a lost vehicle); re-elect and hand over if it led."""
         self.active[agent] = False
         if agent == self.leader:
-            self._hand_over(leader.reelect(positions, agent, self.active))
+            self._hand_over(leader.reelect(positions, agent, self._candidates()))
 
     def _hand_over(self, new: int) -> None:
         """Give the lead, and the target, to `new`.
@@ -260,7 +303,7 @@ class Planner:
         self.switch_pending = (self.switch_pending or due) and not self._goal_reached(x)
         if self.switch_pending and not self.single_file:
             self.switch_pending = False
-            self._hand_over(leader.random_successor(self.rng, self.leader, self.active))
+            self._hand_over(leader.random_successor(self.rng, self.leader, self._candidates()))
 
         # Graphs as edge lists: one k-d tree serves the communication range and
         # the repulsion range, so the iteration costs O(links), not O(N^2).

@@ -233,6 +233,20 @@ def component_labels(graph: np.ndarray | Graph) -> np.ndarray:
         labels = hooked
 
 
+def reached_from(graph: np.ndarray | Graph, source: int) -> np.ndarray:
+    """(N,) bool: the agents whose links chain back to `source` (an agent
+    hears the `dst` of its edges: information flows dst -> src). On a
+    symmetric graph, the source's connected component."""
+    g = as_graph(graph)
+    reached = np.zeros(g.n, dtype=bool)
+    reached[source] = True
+    while True:
+        hears = g.src[reached[g.dst] & ~reached[g.src]]
+        if not hears.size:
+            return reached
+        reached[hears] = True
+
+
 def components(adj: np.ndarray | Graph, active: np.ndarray | None = None) -> int:
     """Number of connected components among the active agents."""
     g = as_graph(adj)

@@ -183,7 +183,7 @@ def simulate(
         raise UserClassError(f"{scenario.source}: {status['error']} (at iteration 0)")
     metrics = score(scenario, model, planner, trajectory, radius, contacts, status)
     metrics.update(extra)
-    metrics["warnings"] = run_warnings(scenario, model, metrics)
+    metrics["warnings"] = planner.notes + run_warnings(scenario, model, metrics)
     metrics.update(setup_time_s=setup_s, wall_time_s=wall_s)
     result = Result(scenario=scenario, model=model, metrics=metrics, trajectory=trajectory)
     if status["status"] == "interrupted":
