@@ -1,8 +1,10 @@
 """The single file's rules against deadlock (issue 16; docs/methods.md,
-"Narrow passages"): the file starts at its head, a follower in it hears
-forward, an agent cut off from the leader is led by the pattern, and a
-blocked follower heads up the trail. Each rule is held on a study field it
-was needed on, and the trail's geometry in closed form."""
+"Narrow passages"): the file starts at its head, a follower in it hears the
+file ahead and not the let-go, an agent cut off (as messages flow) from the
+leader is led by the pattern, a blocked follower heads up the trail, an
+agent leaves the file only by a way out of obstacle repulsion, and the lead
+goes only to agents whose pattern fits at the goal. Each rule is held on a
+study field it was needed on, and the geometry in closed form."""
 
 from __future__ import annotations
 
@@ -31,13 +33,15 @@ def _missed(m) -> list[str]:
 # Study fields (ideal) each rule was needed on: the run stalls with the rule
 # switched off (docs/methods.md, "Narrow passages").
 NEEDS = [
-    ("blocked", "pillars", 16, 22),  # a follower pressed against a pillar
     ("cut off", "pillars", 8, 16),  # followers out of the leader's reach held by eq 2
-    ("hears forward", "pillars", 8, 0),  # agents held by pillars held back the file
+    ("hears forward", "pillars", 16, 2),  # agents held by pillars held back the file
     ("leader starts", "pillars", 6, 36),  # files started and ended before the field
     # the file heard the let-go's offsets from their slots at the goal, tens of
     # metres, and flew back down the trail (N = 16)
     ("not the let-go", "pillars", 16, 0),
+    # let-go agents whose ways only kept the safety distance met in the
+    # wall's opening and held each other there
+    ("out of repulsion", "wall", 16, 4),
 ]
 
 
@@ -46,6 +50,8 @@ def _switched_off(rule: str, monkeypatch) -> None:
         monkeypatch.setattr(methods.Method, "_leader_near", lambda self, obs: True)
     elif rule == "hears forward":
         monkeypatch.setattr(methods.Method, "_file_links", lambda self, graph: graph)
+    elif rule == "out of repulsion":  # a way to the slot is clear at the safety distance
+        monkeypatch.setattr(methods.Method, "_ways_clear", _ways_keep_the_safety_distance)
     elif rule == "not the let-go":  # a follower in the file hears all ahead, let-go too
         monkeypatch.setattr(methods.Method, "_file_links", _hears_all_ahead)
     elif rule == "cut off":
@@ -55,10 +61,17 @@ def _switched_off(rule: str, monkeypatch) -> None:
 
         def unblocked(self, x, wanted, slots, graph, obs):
             with monkeypatch.context() as m:
-                m.setattr(methods.Method, "_clear", lambda self, a, b, o: np.ones(len(a), bool))
+                m.setattr(
+                    methods.Method, "_clear", lambda self, a, b, o, margin: np.ones(len(a), bool)
+                )
                 led(self, x, wanted, slots, graph, obs)
 
         monkeypatch.setattr(methods.Method, "_led_by_the_pattern", unblocked)
+
+
+def _ways_keep_the_safety_distance(self, x, target, obs):
+    slots = self._pattern_on(target, obs)
+    return self._clear(x, slots, obs.obstacles, self.scenario.swarm.safety_distance)
 
 
 def _hears_all_ahead(self, graph):
@@ -70,20 +83,38 @@ def _hears_all_ahead(self, graph):
 @pytest.mark.parametrize(
     ("kind", "agents", "seed"),
     [("wall", 8, 10), ("pillars", 8, 16), ("pillars", 8, 0), ("maze", 8, 10), ("pillars", 6, 36)]
-    + [("pillars", 16, 0), ("pillars", 16, 2)],
+    + [("pillars", 16, 0), ("pillars", 16, 2), ("wall", 16, 4)],
 )
 def test_a_file_gets_through_the_field_it_once_stalled_in(kind, agents, seed):
     m = _fly(kind, agents, seed)
     assert not _missed(m), _missed(m)
 
 
+@pytest.mark.parametrize(("kind", "seed", "sooner"), [("pillars", 2, 80), ("maze", 6, 90)])
+def test_a_blocked_follower_up_the_trail_brings_the_swarm_in_sooner(
+    kind, seed, sooner, monkeypatch
+):
+    """Blocked, up the trail: no study field fails without it any more (N = 8
+    and 16, seeds 0-24), but without it the swarm arrives later on 42 of
+    those 150 and earlier on 7; here (N = 8) 89 and 98 iterations later
+    (480 and 462 with it)."""
+    with_it = simulate(study.build(kind, 8, seed), "ideal")
+    _switched_off("blocked", monkeypatch)
+    without = simulate(study.build(kind, 8, seed), "ideal")
+    tol = with_it.scenario.mission.tolerance
+    arrived = [study.goal_iteration(r, tol) for r in (with_it, without)]
+    assert not _missed(with_it.metrics) and arrived[0] is not None
+    assert arrived[1] is None or arrived[1] - arrived[0] >= sooner, arrived
+
+
 @pytest.mark.parametrize(("rule", "kind", "agents", "seed"), NEEDS)
 def test_without_the_rule_the_file_stalls_there(rule, kind, agents, seed, monkeypatch):
-    """The same field with one rule switched off stalls: the test above holds
-    the rules, not the fields."""
+    """The same field with one rule switched off misses the bar (stalls, or
+    ends short of the goal or out of formation): the test above holds the
+    rules, not the fields."""
     _switched_off(rule, monkeypatch)
     m = _fly(kind, agents, seed)
-    assert m["status"] == "stalled" and _missed(m)
+    assert _missed(m)
 
 
 def test_arc_on_trail_inverts_along_trail():

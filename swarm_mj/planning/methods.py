@@ -204,7 +204,8 @@ class Method(SwarmPlanner):
         let_go = cut_off & ~in_file
         wanted[let_go] = slots[let_go]
         followers = np.flatnonzero(in_file & self.active)
-        blocked = ~self._clear(x[followers], wanted[followers], obs.obstacles)
+        safety = self.scenario.swarm.safety_distance
+        blocked = ~self._clear(x[followers], wanted[followers], obs.obstacles, safety)
         lone = followers[blocked | cut_off[followers]]
         if not lone.size:
             return
@@ -244,17 +245,27 @@ class Method(SwarmPlanner):
 
     def _ways_clear(self, x: np.ndarray, target: np.ndarray, obs: Observation) -> np.ndarray:
         """(N,) bool: the agent's straight segment to its slot of the nominal
-        pattern on the leader's target keeps the safety distance from obstacles."""
-        return self._clear(x, self._pattern_on(target, obs), obs.obstacles)
+        pattern on the leader's target comes no nearer the obstacles than the
+        agent is, unless it stays out of obstacle repulsion, and keeps the
+        safety distance. Only such a way is flown straight: one that merely
+        kept the safety distance led let-go agents into the same opening of a
+        wall at once, where the repulsion of its edges and of each other held
+        them for good (obstacle study, wall, N = 16: 8 of 50 fields). An agent
+        already within repulsion, at the head of the file, may leave it by a
+        way that moves off; held to the full range, the file by a wall just
+        before the goal never let go of it."""
+        here = obs.obstacle_distance.min(axis=1, initial=np.inf)
+        margin = np.clip(here, self.scenario.swarm.safety_distance, self.eps_obstacle)
+        return self._clear(x, self._pattern_on(target, obs), obs.obstacles, margin)
 
-    def _clear(self, a: np.ndarray, b: np.ndarray, obstacles) -> np.ndarray:
-        """(R,) bool: the straight segments a -> b ((R, 3) each) keep the
-        safety distance from `obstacles`."""
+    def _clear(self, a: np.ndarray, b: np.ndarray, obstacles, margin) -> np.ndarray:
+        """(R,) bool: the straight segments a -> b ((R, 3) each) keep `margin`
+        (m; a number, or one per segment) from `obstacles`."""
         u = np.linspace(0.0, 1.0, _WAY_SAMPLES)[:, None, None]
         points = (a + u * (b - a)).reshape(-1, 3)  # (S * R, 3)
         _, d = nearest_points(points, obstacles)
         closest = d.min(axis=1, initial=np.inf).reshape(_WAY_SAMPLES, len(a)).min(axis=0)
-        return closest >= self.scenario.swarm.safety_distance
+        return closest >= margin
 
     def _start_file(self, x: np.ndarray) -> None:
         behind = -(x - x[self.leader]) @ self.heading
