@@ -14,7 +14,7 @@ import pytest
 import swarm_mj
 from swarm_mj.planning import leader, methods
 from swarm_mj.planning.obstacles import ObstacleSet
-from swarm_mj.planning.planner import Planner, obstacle_set
+from swarm_mj.planning.planner import Planner
 from swarm_mj.planning.topology import Graph
 from swarm_mj.sim.simulate import simulate
 from swarm_mj.studies import obstacle_study as study
@@ -216,9 +216,7 @@ def test_the_lead_goes_only_to_agents_whose_pattern_fits_at_the_goal():
     hands over at once (with a warning), and the random switches never draw
     them."""
     sc = study.build("pillars", 16, 1)
-    fits = leader.fitting(
-        np.array(study.GOAL), _planner(sc).slots, obstacle_set(sc), _planner(sc).eps_obstacle
-    )
+    fits = Planner(sc, np.zeros((sc.agents, 3)), np.random.default_rng(0)).may_lead
     assert fits.sum() == 12 and not fits[15]
     r = simulate(study.build("pillars", 16, 1, ["leader.id=15"]), "ideal")
     assert set(np.unique(r.trajectory["leader"])) <= set(np.flatnonzero(fits))
@@ -234,7 +232,3 @@ def test_with_any_leader_drawn_the_file_stalls_at_the_goal(monkeypatch):
     monkeypatch.setattr(Planner, "_fitting_leaders", lambda self: np.ones(self.n, bool))
     m = _fly("pillars", 16, 1)
     assert m["status"] == "stalled" and _missed(m)
-
-
-def _planner(sc) -> Planner:
-    return Planner(sc, np.zeros((sc.agents, 3)), np.random.default_rng(0))
