@@ -35,7 +35,7 @@ def _missed(m) -> list[str]:
 NEEDS = [
     ("cut off", "pillars", 8, 16),  # followers out of the leader's reach held by eq 2
     ("hears forward", "pillars", 16, 2),  # agents held by pillars held back the file
-    ("leader starts", "pillars", 6, 36),  # files started and ended before the field
+    ("leader starts", "pillars", 6, 1),  # files started and ended before the field
     # the file heard the let-go's offsets from their slots at the goal, tens of
     # metres, and flew back down the trail (N = 16)
     ("not the let-go", "pillars", 16, 0),
@@ -46,7 +46,9 @@ NEEDS = [
 
 
 def _switched_off(rule: str, monkeypatch) -> None:
-    if rule == "leader starts":  # any agent within range starts the file, as before
+    if rule == "the way it came":  # the file lines up along the leader's heading, as before
+        monkeypatch.setattr(methods.Method, "_file_heading", lambda self, x, v: self.heading.copy())
+    elif rule == "leader starts":  # any agent within range starts the file, as before
         monkeypatch.setattr(methods.Method, "_leader_near", lambda self, obs: True)
     elif rule == "hears forward":
         monkeypatch.setattr(methods.Method, "_file_links", lambda self, graph: graph)
@@ -82,7 +84,7 @@ def _hears_all_ahead(self, graph):
 
 @pytest.mark.parametrize(
     ("kind", "agents", "seed"),
-    [("wall", 8, 10), ("pillars", 8, 16), ("pillars", 8, 0), ("maze", 8, 10), ("pillars", 6, 36)]
+    [("wall", 8, 10), ("pillars", 8, 16), ("pillars", 8, 0), ("maze", 8, 10), ("pillars", 6, 1)]
     + [("pillars", 16, 0), ("pillars", 16, 2), ("wall", 16, 4)],
 )
 def test_a_file_gets_through_the_field_it_once_stalled_in(kind, agents, seed):
@@ -90,21 +92,19 @@ def test_a_file_gets_through_the_field_it_once_stalled_in(kind, agents, seed):
     assert not _missed(m), _missed(m)
 
 
-@pytest.mark.parametrize(("kind", "seed", "sooner"), [("pillars", 2, 80), ("maze", 6, 90)])
-def test_a_blocked_follower_up_the_trail_brings_the_swarm_in_sooner(
-    kind, seed, sooner, monkeypatch
-):
+@pytest.mark.parametrize(("kind", "seed"), [("pillars", 6), ("maze", 16)])
+def test_a_blocked_follower_up_the_trail_brings_the_swarm_in_sooner(kind, seed, monkeypatch):
     """Blocked, up the trail: no study field fails without it any more (N = 8
-    and 16, seeds 0-24), but without it the swarm arrives later on 42 of
-    those 150 and earlier on 7; here (N = 8) 89 and 98 iterations later
-    (480 and 462 with it)."""
-    with_it = simulate(study.build(kind, 8, seed), "ideal")
+    and 16, seeds 0-24), but without it the swarm arrives later on 39 of
+    those 150 (up to 76 iterations) and earlier on 6 (up to 19); here
+    (N = 16) 76 and 70 iterations later (729 and 725 with it)."""
+    with_it = simulate(study.build(kind, 16, seed), "ideal")
     _switched_off("blocked", monkeypatch)
-    without = simulate(study.build(kind, 8, seed), "ideal")
+    without = simulate(study.build(kind, 16, seed), "ideal")
     tol = with_it.scenario.mission.tolerance
     arrived = [study.goal_iteration(r, tol) for r in (with_it, without)]
     assert not _missed(with_it.metrics) and arrived[0] is not None
-    assert arrived[1] is None or arrived[1] - arrived[0] >= sooner, arrived
+    assert arrived[1] is None or arrived[1] - arrived[0] >= 50, arrived
 
 
 @pytest.mark.parametrize(("rule", "kind", "agents", "seed"), NEEDS)
@@ -129,6 +129,57 @@ def test_arc_on_trail_inverts_along_trail():
     # Off the trail: the arc of the nearest trail point.
     off = points + np.array([0.0, 0.0, 0.2])
     np.testing.assert_allclose(methods._arc_on_trail(trail, off, heading), arcs, atol=1e-12)
+
+
+class _Leading:
+    """The state `_start_file` reads, without a scenario."""
+
+    _start_file = methods.Method._start_file
+    _file_heading = methods.Method._file_heading
+
+    def __init__(self, n: int, leader: int, heading):
+        self.n, self.leader, self.heading = n, leader, np.asarray(heading, float)
+        self.active = np.ones(n, bool)
+
+
+def test_the_file_lines_up_the_way_the_swarm_came():
+    """The swarm moving +x, its leader at the origin turning up and left where
+    its route bends (heading (-1, 2)), the followers behind it: the file runs
+    from the leader back through their centroid (-3, -2/3), not down the
+    leader's heading into (1, -2), and ranks them by how far back along that
+    line they are."""
+    x = np.array([[0.0, 0, 1], [-4, -1, 1], [-2, -1, 1], [-3, 0, 1]])
+    v = np.tile([1.0, 0, 0], (4, 1))
+    lead = _Leading(4, 0, np.array([-1.0, 2, 0]) / np.sqrt(5))
+    lead._start_file(x, v)
+    way_back = np.array([-3.0, -2 / 3, 0]) / np.hypot(3.0, 2 / 3)
+    np.testing.assert_allclose(lead.file_heading, -way_back, atol=1e-15)
+    np.testing.assert_array_equal(lead.file_order, [0, 2, 3, 1])  # 2.17, 2.93, 4.12 m back
+    # Past the trail's start (the leader's place), the slots lie on that line.
+    slots = methods._along_trail(np.array(lead.trail), np.array([1.5, 3.0]), lead.file_heading)
+    np.testing.assert_allclose(slots, x[0] + np.outer([1.5, 3.0], way_back), atol=1e-12)
+    # A swarm ahead of its leader as it moves (a hand-over to an agent at the
+    # back) turns back behind it, along its heading; so does one at rest
+    # with its followers ahead along the heading.
+    ahead = np.array([[0.0, 0, 1], [2, 1, 1], [3, -1, 1], [-1, 0, 1]])
+    for moving in (v, np.zeros((4, 3))):
+        lead = _Leading(4, 0, [1.0, 0, 0])
+        lead._start_file(ahead, moving)
+        np.testing.assert_array_equal(lead.file_heading, [1.0, 0, 0])
+        np.testing.assert_array_equal(lead.file_order, [0, 2, 1, 3])
+
+
+def test_a_file_that_lines_up_the_way_it_came_leaves_no_agent_behind_a_box(monkeypatch):
+    """Maze, N = 8, seed 5, PID (the one physical failure of the study's
+    seeds 0-19 before): lined up along the leader's heading where its route
+    turned, the file's tail slots lay across a box; the last two agents were
+    drawn into a pocket behind it, cut off, and the run stalled 4 m short of
+    the goal. Lined up the way the swarm came, it arrives and re-forms."""
+    job = study.Job("maze", 8, "pid", 5)
+    assert not study.failed_criteria(study.run_job(job))
+    _switched_off("the way it came", monkeypatch)
+    row = study.run_job(job)
+    assert row["status"] == "stalled", row["status"]
 
 
 class _Stub:

@@ -92,7 +92,10 @@ def check_stalled_at_the_wall(result):
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_a_swarm_held_by_a_wall_stalls_in_the_ideal_model(tmp_path, seed):
-    check_stalled_at_the_wall(swarm_mj.simulate(walled(tmp_path, seed=seed), "ideal"))
+    # Seed 1's file creeps along the wall's face (the leader 0.1 m nearer the
+    # goal over 200 iterations) before it stalls, at iteration 329.
+    r = swarm_mj.simulate(walled(tmp_path, seed=seed, iterations=450), "ideal")
+    check_stalled_at_the_wall(r)
 
 
 @pytest.mark.parametrize("controller", ["lqr", "pid"])
@@ -167,10 +170,12 @@ def test_progress_slower_than_the_tolerance_is_a_stall(factor):
 )
 @pytest.mark.parametrize("name", ["formation-square", "corridor"])
 def test_a_run_that_is_done_never_stalls(name, model, controller):
-    # Formed (and at the goal) long before the end: a second without progress
-    # is no stall while it is done.
+    # Formed (and at the goal) long before the end: two seconds without
+    # progress are no stall while it is done. (Before that, as the corridor's
+    # agents leave the file one by one past the gap, its shape can worsen for
+    # a second: physical, LQR, iterations 199-209.)
     iterations = 600 if name == "corridor" else 300
-    over = {"iterations": iterations, "mission.stall_time": 1.0}
+    over = {"iterations": iterations, "mission.stall_time": 2.0}
     m = swarm_mj.simulate(name, model, controller=controller, overrides=over).metrics
     assert m["status"] == "ok" and m["iterations_completed"] == iterations
     assert m["formation_error_final"] < REFORMED and m["goal_reached"]

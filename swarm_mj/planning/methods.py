@@ -141,7 +141,7 @@ class Method(SwarmPlanner):
         if near and not released[self.active].all() and starts:
             self.clear_for = 0
             if not self.single_file or self.file_order[0] != self.leader:
-                self._start_file(x)
+                self._start_file(x, obs.velocities)
         elif cut_off:
             self.clear_for = 0
         elif self.single_file:
@@ -267,14 +267,36 @@ class Method(SwarmPlanner):
         closest = d.min(axis=1, initial=np.inf).reshape(_WAY_SAMPLES, len(a)).min(axis=0)
         return closest >= margin
 
-    def _start_file(self, x: np.ndarray) -> None:
-        behind = -(x - x[self.leader]) @ self.heading
+    def _start_file(self, x: np.ndarray, v: np.ndarray) -> None:
+        self.file_heading = self._file_heading(x, v)
+        behind = -(x - x[self.leader]) @ self.file_heading
         behind[self.leader] = -np.inf
         order = np.argsort(behind, kind="stable")
         self.file_order = order[self.active[order]]
-        self.file_heading = self.heading.copy()
         self.trail = [x[self.leader].copy()]
         self.single_file = True
+
+    def _file_heading(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """(3,) horizontal unit: the file lines up behind the leader, and goes
+        on past the trail's start, along minus this. x, v: positions (N, 3) m
+        and velocities (N, 3) m/s.
+
+        The way the swarm came: from the leader back through the followers'
+        centroid. Along the leader's heading, a file started where the route
+        turns ran straight back into the field: tail slots across a box drew
+        the last agents into a pocket behind it, cut off, and the swarm
+        stalled (obstacle study, maze, N = 8, seed 5, PID). Followers ahead
+        of the leader as the swarm moves (a hand-over to an agent at the
+        back) turn back behind it along its heading, as before."""
+        others = self.active.copy()
+        others[self.leader] = False
+        if not others.any():
+            return self.heading.copy()
+        back = x[others].mean(axis=0) - x[self.leader]
+        moving = _horizontal_unit(v[self.active].mean(axis=0), self.heading)
+        if back @ moving >= 0:
+            return self.heading.copy()
+        return -_horizontal_unit(back, -self.heading)
 
 
 class Consensus(Method):
