@@ -293,6 +293,12 @@ def test_the_physics_scene_steps_as_the_full_one(vehicle):
     lean = build_swarm_scene(vehicle_path(vehicle), start, visual=False)
     assert lean.model.ngeom < full.model.ngeom and lean.model.nsensor == 1  # contacts
     assert lean.model.nbody == len(start) + 1  # the world and one body per vehicle
+    # A vehicle whose inertia sits at its origin on its own axes (the
+    # Crazyflie; not research_quad, 7 mm off) flies as a "simple" body: a
+    # diagonal mass matrix, as the vehicle file alone compiles it.
+    solo = mujoco.MjModel.from_xml_path(str(vehicle_path(vehicle)))
+    assert (lean.model.body_simple[lean.body_ids] == solo.body_simple[1]).all()
+    assert solo.body_simple[1] == (vehicle == "crazyflie")
     rng = np.random.default_rng(3)
     qpos = full.model.qpos0.copy()
     for i in range(len(start)):

@@ -100,8 +100,7 @@ def build_swarm_scene(
         root_body.pos = [0.0, 0.0, 0.0]  # the frame places it; x(k) is this body's origin
         for attr in ("quat", "euler", "axisangle", "xyaxes", "zaxis"):
             setattr(root_body, attr, None)  # and orients it: the frame's quaternion is the body's
-        if solo is not None:
-            _physics_only(v, solo)
+        lean = solo is not None and _physics_only(v, solo)
         color = PALETTE[i % len(PALETTE)]
         for geom in v.find_all("geom"):
             if (
@@ -114,6 +113,10 @@ def build_swarm_scene(
         frame = arena.worldbody.attach(v)
         frame.pos = positions[i]
         frame.add("freejoint", name="root")
+        if lean:
+            _inertia_on_frame(frame, root_body)
+            # Every body's inertia is set (the root's on its frame): none from geoms.
+            arena.compiler.inertiafromgeom = "false"
 
     # The number of contacts, as a sensor: sensordata is an array MuJoCo
     # updates in place, which compiled code can watch (`swarm_mj.sim.kernels.fly`).
@@ -144,14 +147,15 @@ def build_swarm_scene(
     )
 
 
-def _physics_only(vehicle, compiled: mujoco.MjModel) -> None:
+def _physics_only(vehicle, compiled: mujoco.MjModel) -> bool:
     """Drop the non-colliding geoms of the MJCF `vehicle`, giving each body the
     inertia the whole vehicle compiles to (`compiled`), so that nothing
-    physical changes."""
+    physical changes. False (and nothing changed) where the file's elements
+    cannot be matched to the compiled ones."""
     bodies = vehicle.worldbody.find_all("body")
     geoms = vehicle.worldbody.find_all("geom")
     if len(bodies) != compiled.nbody - 1 or len(geoms) != compiled.ngeom:
-        return  # elements outside the bodies' order (e.g. world geoms): keep it whole
+        return False  # elements outside the bodies' order (e.g. world geoms): keep it whole
     for b, body in enumerate(bodies, start=1):
         if body.inertial is not None:
             body.inertial.remove()
@@ -165,6 +169,27 @@ def _physics_only(vehicle, compiled: mujoco.MjModel) -> None:
     for g, geom in enumerate(geoms):
         if compiled.geom_contype[g] == 0 and compiled.geom_conaffinity[g] == 0:
             geom.remove()
+    return True
+
+
+def _inertia_on_frame(frame, root_body) -> None:
+    """Move the vehicle's root inertia onto its attachment frame, the body
+    its root fuses into. Fused, MuJoCo re-diagonalises the two inertias
+    together and orders the principal moments by size (the Crazyflie's x and
+    z axes swap), so the body is no longer "simple" (diagonal mass matrix)
+    and the inertia pass costs about 8 times as much (N = 256: 52 us a step
+    against 6.5). Set on the frame itself, a vehicle whose inertia the file
+    puts at its origin on its own axes (the Crazyflie; not research_quad,
+    whose centre of mass is 7 mm up) stays simple."""
+    inertial = root_body.inertial
+    frame.add(
+        "inertial",
+        pos=inertial.pos,
+        quat=inertial.quat,
+        mass=inertial.mass,
+        diaginertia=inertial.diaginertia,
+    )
+    inertial.remove()
 
 
 def _add_environment(arena, positions: np.ndarray, obstacles) -> None:
