@@ -389,6 +389,12 @@ CASES = [
         ("bench", "--agents", "1,4"),
         ("--agents", "from 2 to 2048"),
     ),
+    Case(
+        "bench-against",
+        "an unknown --against peer",
+        ("bench", "--against", "pybullet"),
+        ("--against", "invalid choice", "crazyflow"),
+    ),
     Case("sweep-no-seeds", "sweep without --seeds", ("sweep", "formation-square"), ("--seeds",)),
     Case(
         "sweep-seeds-empty",

@@ -1,8 +1,10 @@
 """`swarm-mj bench`: what it measures and prints (not how fast: that is its job)."""
 
+import importlib.util
 import json
 
 import numpy as np
+import pytest
 
 import swarm_mj
 from swarm_mj.cli.main import main
@@ -31,3 +33,58 @@ def test_bench_rows_and_json(capsys):
     assert out["machine"]["cores"] >= 1 and out["rows"][0]["agents"] == 4
     assert set(out["planner_ms_per_iteration"]) == {"4", "32"}
     assert out["rows"][0]["loop_rtf"] == out["rows"][0]["loop_steps_per_s"] * 0.002
+
+
+def test_the_plain_scene_is_the_same_bodies_held_by_the_same_forces():
+    """MuJoCo's floor for the bench: one free box per vehicle with the mass and
+    inertia its file compiles to, no sensors, Euler; the hover forces hold
+    every body where it starts (weight m g against m g)."""
+    import mujoco
+
+    from controllers.vehicle import load_vehicle
+    from swarm_mj.common.paths import vehicle_path
+
+    scenario = bench.hover_scenario(9, 1.0)
+    model, bodies = bench.plain_model(scenario)
+    params = load_vehicle(vehicle_path(scenario.swarm.vehicle))
+    assert len(bodies) == 9 and model.njnt == 9 and model.nsensor == 0
+    assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+    np.testing.assert_allclose(model.body_mass[bodies], params.mass, rtol=1e-12)
+    inertia = np.tile(np.diag(params.inertia), (9, 1))
+    np.testing.assert_allclose(model.body_inertia[bodies], inertia, rtol=1e-9)
+    assert model.opt.timestep == 0.002  # the vehicle file's, as the bare scene's
+    data = mujoco.MjData(model)
+    data.xfrc_applied[bodies, 2] = params.mass * -model.opt.gravity[2]
+    for _ in range(500):
+        mujoco.mj_step(model, data)
+    np.testing.assert_allclose(data.xpos[bodies], scenario.swarm.start, rtol=0, atol=1e-9)
+    assert data.ncon == 0
+
+
+def test_bench_times_the_plain_scene_beside_the_bare_one():
+    (row,) = bench.run([4], seconds=0.2, repeats=1)
+    assert row.plain_steps_per_s > 0 and row.crazyflow_steps_per_s is None
+    assert row.bare_over_plain == row.plain_steps_per_s / row.bare_steps_per_s
+    assert row.loop_over_crazyflow is None
+    table = bench.table([row], {})
+    assert "bare / plain" in table and "Crazyflow" not in table
+
+
+def test_against_a_peer_that_is_not_installed_is_one_line_exit_2(monkeypatch, capsys):
+    from swarm_mj.studies import peers
+
+    monkeypatch.setattr(peers.importlib.util, "find_spec", lambda name: None)
+    assert main(["bench", "--agents", "4", "--against", "crazyflow"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--against crazyflow" in err[0] and ".[peers]" in err[0], err
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("crazyflow") is None, reason="Crazyflow not installed (.[peers])"
+)
+def test_crazyflow_hovers_the_same_grid():
+    from swarm_mj.studies import peers
+
+    out = peers.crazyflow_steps_per_second(4, 1.0, 1, 500)
+    assert out["steps_per_s"] > 0
+    assert out["hover_error_m"] < 0.15  # its closed loop flies: a fall would be metres

@@ -7,7 +7,7 @@
     swarm-mj compare SCENARIO [--controller lqr|pid|se3|both] [--seed N]
                  [--set KEY=VALUE ...] [--out DIR] [--video]
     swarm-mj render RUN_DIR [--out FILE.mp4] [video options]
-    swarm-mj bench [--agents 4,16,64,256] [--seconds S] [--repeats R] [--json]
+    swarm-mj bench [--agents 4,16,64,256] [--seconds S] [--repeats R] [--against crazyflow] [--json]
     swarm-mj sweep SCENARIO --seeds 0:100 [--grid KEY=V1,V2,... ...] [--set KEY=VALUE ...]
                  [--model ideal|physical] [--controller lqr|pid|se3] [--out DIR]
                  [--address auto|HOST:PORT] [--workers N] [--force]
@@ -175,6 +175,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=CONTROLLER_CHOICES,
         default="lqr",
         help="a built-in or package.module:ClassName; default: lqr",
+    )
+    bench.add_argument(
+        "--against",
+        action="append",
+        default=[],
+        choices=["crazyflow"],
+        help="also time a peer's closed loop on the same grid and rate (needs .[peers])",
     )
     bench.add_argument("--json", action="store_true", help="print the numbers as JSON")
 
@@ -492,13 +499,16 @@ def _compare(args) -> int:
 
 
 def _bench(args) -> int:
-    from swarm_mj.studies import bench
+    from swarm_mj.studies import bench, peers
 
+    against = tuple(dict.fromkeys(args.against))
+    for name in against:
+        peers.check_available(name)
     info = bench.machine()
     rows = []
     for n in args.agents:
         print(f"bench: {n} agents ...", file=sys.stderr, flush=True)
-        rows += bench.run([n], args.seconds, args.repeats, args.controller)
+        rows += bench.run([n], args.seconds, args.repeats, args.controller, against)
     print("bench: planner alone ...", file=sys.stderr, flush=True)
     planner = bench.planner_rows(tuple(args.planner_agents), repeats=args.repeats)
     if args.json:
@@ -507,6 +517,7 @@ def _bench(args) -> int:
             "controller": args.controller,
             "seconds": args.seconds,
             "repeats": args.repeats,
+            "against": list(against),
             "rows": [r.to_json() for r in rows],
             "planner_ms_per_iteration": planner,
         }

@@ -6,7 +6,12 @@ For each swarm size N, on the same compiled swarm scene and physics step:
   (b) the full closed loop of `swarm_mj.sim.physical`: planner at its rate,
       reference generator, controller, mixer, motor lag, contacts on, the
       swarm hovering in a grid formation;
-  (c) the planning layer alone: one `Planner.step` for N agents.
+  (c) the planning layer alone: one `Planner.step` for N agents;
+  (d) MuJoCo's floor: a plain scene of the same bodies, each a free box with
+      the vehicle's mass and inertia, no sensors, the default (Euler)
+      integrator, contacts on, the same hover forces;
+  (e) with `against=("crazyflow",)`, Crazyflow's jitted closed loop hovering
+      the same grid at the same physics rate (`swarm_mj.studies.peers`).
 Each is timed `repeats` times after a warm-up, and the median is reported.
 """
 
@@ -34,6 +39,20 @@ class Row:
     physics_dt_s: float
     bare_steps_per_s: float
     loop_steps_per_s: float
+    plain_steps_per_s: float
+    crazyflow_steps_per_s: float | None = None
+
+    @property
+    def bare_over_plain(self) -> float:
+        """The bare scene's cost per step over MuJoCo's floor."""
+        return self.plain_steps_per_s / self.bare_steps_per_s
+
+    @property
+    def loop_over_crazyflow(self) -> float | None:
+        """How many times faster than Crazyflow's closed loop (> 1: faster)."""
+        if self.crazyflow_steps_per_s is None:
+            return None
+        return self.loop_steps_per_s / self.crazyflow_steps_per_s
 
     @property
     def bare_rtf(self) -> float:
@@ -55,16 +74,25 @@ class Row:
             "bare_us_per_step": 1e6 / self.bare_steps_per_s,
             "loop_us_per_step": 1e6 / self.loop_steps_per_s,
             "loop_over_bare": self.loop_over_bare,
+            "plain_us_per_step": 1e6 / self.plain_steps_per_s,
+            "bare_over_plain": self.bare_over_plain,
+            "loop_over_crazyflow": self.loop_over_crazyflow,
         }
+
+
+def grid_positions(agents: int) -> np.ndarray:
+    """(agents, 3) m: the bench's hover grid, SPACING apart at ALTITUDE."""
+    cols = int(np.ceil(np.sqrt(agents)))
+    idx = np.arange(agents)
+    return np.column_stack(
+        [(idx % cols) * SPACING, (idx // cols) * SPACING, np.full(agents, ALTITUDE)]
+    )
 
 
 def hover_scenario(agents: int, seconds: float, vehicle: str = "crazyflie") -> Scenario:
     """A swarm of `agents` hovering in a grid formation, started in it."""
     cols = int(np.ceil(np.sqrt(agents)))
-    idx = np.arange(agents)
-    start = np.column_stack(
-        [(idx % cols) * SPACING, (idx // cols) * SPACING, np.full(agents, ALTITUDE)]
-    )
+    start = grid_positions(agents)
     return load_scenario(
         "formation-square",
         {
@@ -102,6 +130,59 @@ def bare_steps_per_second(scenario: Scenario, seconds: float) -> float:
     return steps / (time.perf_counter() - start)
 
 
+def plain_model(scenario: Scenario):
+    """(MjModel, body ids): MuJoCo's floor for the bench's swarm. Each vehicle
+    is one free body with the mass and inertia its file compiles to and one
+    box geom the size of its colliding geoms' bounding box, over the floor;
+    no sensors, sites or actuators, and the default integrator (Euler)."""
+    import mujoco
+
+    from controllers.vehicle import subtree
+
+    vehicle = mujoco.MjModel.from_xml_path(str(vehicle_path(scenario.swarm.vehicle)))
+    root = 1  # the vehicle's root body (its file's first)
+    inside = np.flatnonzero(np.isin(vehicle.geom_bodyid, subtree(vehicle, root)))
+    colliding = [g for g in inside if vehicle.geom_contype[g] or vehicle.geom_conaffinity[g]]
+    # Half sizes: each geom's bounding box about its own place, rotation ignored.
+    half = np.max(
+        [np.abs(vehicle.geom_pos[g]) + vehicle.geom_aabb[g, 3:] for g in colliding or inside],
+        axis=0,
+    )
+    mass = float(vehicle.body_subtreemass[root])
+    inertia = vehicle.body_inertia[root]
+    bodies = "".join(
+        f'<body pos="{x} {y} {z}"><freejoint/>'
+        f'<inertial pos="0 0 0" mass="{mass!r}" diaginertia="{numbers(inertia)}"/>'
+        f'<geom type="box" size="{numbers(half)}" density="0"/></body>'
+        for x, y, z in np.asarray(scenario.swarm.start, float)
+    )
+    xml = (
+        f'<mujoco><option timestep="{vehicle.opt.timestep!r}"/><worldbody>'
+        f'<geom name="floor" type="plane" size="0 0 0.05"/>{bodies}</worldbody></mujoco>'
+    )
+    model = mujoco.MjModel.from_xml_string(xml)
+    return model, np.arange(1, model.nbody)
+
+
+def numbers(values) -> str:
+    """MJCF's space-separated numbers, exact."""
+    return " ".join(repr(float(v)) for v in values)
+
+
+def plain_steps_per_second(scenario: Scenario, seconds: float) -> float:
+    """Physics steps per wall second of `plain_model`, with the hover forces."""
+    import mujoco
+
+    model, bodies = plain_model(scenario)
+    data = mujoco.MjData(model)
+    data.xfrc_applied[bodies, 2] = model.body_mass[bodies] * -model.opt.gravity[2]
+    steps = max(1, round(seconds / model.opt.timestep))
+    start = time.perf_counter()
+    for _ in range(steps):
+        mujoco.mj_step(model, data)
+    return steps / (time.perf_counter() - start)
+
+
 def loop_steps_per_second(scenario: Scenario, controller: str = "lqr") -> tuple[float, float]:
     """(physics steps per wall second of the closed loop, physics step s)."""
     from swarm_mj.sim.simulate import simulate
@@ -127,23 +208,41 @@ def planner_ms_per_iteration(agents: int, iterations: int = 20) -> float:
 
 
 def run(
-    agents: list[int], seconds: float = 1.0, repeats: int = 3, controller: str = "lqr"
+    agents: list[int],
+    seconds: float = 1.0,
+    repeats: int = 3,
+    controller: str = "lqr",
+    against: tuple[str, ...] = (),
 ) -> list[Row]:
-    """The physics rows, one per swarm size (medians of `repeats`)."""
+    """The physics rows, one per swarm size (medians of `repeats`); `against`
+    names peers to time beside them (`swarm_mj.studies.peers.PEERS`)."""
+    from swarm_mj.studies import peers
+
+    for name in against:
+        peers.check_available(name)
     rows = []
     for n in agents:
         scenario = hover_scenario(n, seconds)
         warm = hover_scenario(n, 0.2)
         bare_steps_per_second(warm, 0.2)
+        plain_steps_per_second(warm, 0.2)
         loop_steps_per_second(warm, controller)
         bare = statistics.median(bare_steps_per_second(scenario, seconds) for _ in range(repeats))
+        plain = statistics.median(plain_steps_per_second(scenario, seconds) for _ in range(repeats))
         loops = [loop_steps_per_second(scenario, controller) for _ in range(repeats)]
+        dt = loops[0][1]
+        crazyflow = None
+        if "crazyflow" in against:
+            rate = round(1.0 / dt)
+            crazyflow = peers.crazyflow_steps_per_second(n, seconds, repeats, rate)["steps_per_s"]
         rows.append(
             Row(
                 agents=n,
-                physics_dt_s=loops[0][1],
+                physics_dt_s=dt,
                 bare_steps_per_s=bare,
                 loop_steps_per_s=statistics.median(r[0] for r in loops),
+                plain_steps_per_s=plain,
+                crazyflow_steps_per_s=crazyflow,
             )
         )
     return rows
@@ -180,17 +279,23 @@ def machine() -> dict[str, str | int]:
 
 
 def table(rows: list[Row], planner: dict[int, float]) -> str:
-    """One markdown row per swarm size of either measurement."""
-    lines = [
+    """One markdown row per swarm size of either measurement; Crazyflow's
+    columns only where it was timed."""
+    peer = any(r.crazyflow_steps_per_s is not None for r in rows)
+    head = (
         "| N | bare MuJoCo steps/s | RTF | us/step | closed loop steps/s | RTF | us/step "
-        "| loop / bare | planner ms/iteration |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
+        "| loop / bare | plain MuJoCo us/step | bare / plain |"
+    )
+    head += " Crazyflow RTF | loop / Crazyflow (speed) |" if peer else ""
+    head += " planner ms/iteration |"
+    width = 9 + 2 * peer
+    lines = [head, "|---" * (width + 2) + "|"]
     physics = {r.agents: r for r in rows}
     for n in sorted({*physics, *planner}):
         r = physics.get(n)
-        cells = (
-            [
+        cells = ["-"] * width
+        if r:
+            cells = [
                 f"{r.bare_steps_per_s:,.0f}",
                 f"{r.bare_rtf:.1f}",
                 f"{1e6 / r.bare_steps_per_s:.1f}",
@@ -198,10 +303,16 @@ def table(rows: list[Row], planner: dict[int, float]) -> str:
                 f"{r.loop_rtf:.1f}",
                 f"{1e6 / r.loop_steps_per_s:.1f}",
                 f"{r.loop_over_bare:.2f}",
+                f"{1e6 / r.plain_steps_per_s:.1f}",
+                f"{r.bare_over_plain:.2f}",
             ]
-            if r
-            else ["-"] * 7
-        )
+            if peer:
+                cf = r.crazyflow_steps_per_s
+                cells += (
+                    [f"{cf * r.physics_dt_s:.1f}", f"{r.loop_over_crazyflow:.2f}"]
+                    if cf is not None
+                    else ["-", "-"]
+                )
         ms = f"{planner[n]:.3f}" if n in planner else "-"
         lines.append(f"| {n} | " + " | ".join(cells) + f" | {ms} |")
     return "\n".join(lines)
