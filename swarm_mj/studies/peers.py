@@ -12,6 +12,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 
 from swarm_mj.common.errors import ScenarioError
 
@@ -35,7 +36,10 @@ def crazyflow_steps_per_second(agents: int, seconds: float, repeats: int, rate_h
     env = {**os.environ, "SCIPY_ARRAY_API": "1", "JAX_PLATFORMS": "cpu"}
     cmd = [sys.executable, "-m", __name__, "crazyflow", str(agents), str(seconds)]
     cmd += [str(repeats), str(rate_hz)]
-    done = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    # In a folder of its own: MuJoCo writes MUJOCO_LOG.TXT into the working
+    # folder on Crazyflow's model warnings.
+    with tempfile.TemporaryDirectory() as folder:
+        done = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=folder)
     if done.returncode != 0:
         last = (done.stderr.strip().splitlines() or ["no output"])[-1]
         raise RuntimeError(f"crazyflow failed: {last}")
