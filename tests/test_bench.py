@@ -2,6 +2,7 @@
 
 import importlib.util
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -88,3 +89,22 @@ def test_crazyflow_hovers_the_same_grid():
     out = peers.crazyflow_steps_per_second(4, 1.0, 1, 500)
     assert out["steps_per_s"] > 0
     assert out["hover_error_m"] < 0.15  # its closed loop flies: a fall would be metres
+
+
+def test_scene_cost_times_every_variant_of_the_flown_scene(capsys):
+    """scripts/scene_cost.py: each variant changes one thing of the flown scene."""
+    import runpy
+
+    import mujoco
+
+    script = runpy.run_path(str(Path(__file__).resolve().parents[1] / "scripts" / "scene_cost.py"))
+    cases = script["variants"](4)
+    flown = cases["scene"][0]
+    assert flown.body_simple[cases["scene"][1]].all()  # the Crazyflie's inertia on its axes
+    assert not cases["fused inertia"][0].body_simple[cases["fused inertia"][1]].any()
+    assert cases["euler"][0].opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+    assert flown.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST  # the file's
+    assert cases["no sensor"][0].nsensor == 0 and flown.nsensor == 1
+    assert script["main"](["--agents", "4", "--steps", "5", "--repeats", "1"]) == 0
+    rows = capsys.readouterr().out.strip().splitlines()
+    assert rows[0].startswith("| N | scene us") and rows[2].startswith("| 4 |")
