@@ -86,7 +86,7 @@ def test_against_a_peer_that_is_not_installed_is_one_line_exit_2(monkeypatch, ca
 def test_crazyflow_hovers_the_same_grid():
     from swarm_mj.studies import peers
 
-    out = peers.crazyflow_steps_per_second(4, 1.0, 1, 500)
+    out = peers.crazyflow_steps_per_second(bench.grid_positions(4), 1.0, 1, 500)
     assert out["steps_per_s"] > 0
     assert out["hover_error_m"] < 0.15  # its closed loop flies: a fall would be metres
 

@@ -234,7 +234,8 @@ def run(
         crazyflow = None
         if "crazyflow" in against:
             rate = round(1.0 / dt)
-            crazyflow = peers.crazyflow_steps_per_second(n, seconds, repeats, rate)["steps_per_s"]
+            peer = peers.crazyflow_steps_per_second(grid_positions(n), seconds, repeats, rate)
+            crazyflow = peer["steps_per_s"]
         rows.append(
             Row(
                 agents=n,

@@ -14,6 +14,8 @@ import subprocess
 import sys
 import tempfile
 
+import numpy as np
+
 from swarm_mj.common.errors import ScenarioError
 
 PEERS = ("crazyflow",)
@@ -26,15 +28,16 @@ def check_available(name: str) -> None:
         raise ScenarioError(f"--against {name}: {name} is not installed; {INSTALL}")
 
 
-def crazyflow_steps_per_second(agents: int, seconds: float, repeats: int, rate_hz: int) -> dict:
+def crazyflow_steps_per_second(positions, seconds: float, repeats: int, rate_hz: int) -> dict:
     """Crazyflow's jitted closed loop (its Mellinger state controller at its
     own rates, `Sim.step` over the whole run in one `jax.lax.scan`, no
-    contacts) hovering the bench's grid at `rate_hz` physics steps per
-    second: {"steps_per_s": median of `repeats` after a compiling warm-up,
+    contacts) hovering at `positions` ((N, 3) m) at `rate_hz` physics steps
+    per second: {"steps_per_s": median of `repeats` after a compiling warm-up,
     "hover_error_m": the largest distance from the grid at the end}."""
     check_available("crazyflow")
     env = {**os.environ, "SCIPY_ARRAY_API": "1", "JAX_PLATFORMS": "cpu"}
-    cmd = [sys.executable, "-m", __name__, "crazyflow", str(agents), str(seconds)]
+    grid = json.dumps(np.asarray(positions, float).tolist())
+    cmd = [sys.executable, "-m", __name__, "crazyflow", grid, str(seconds)]
     cmd += [str(repeats), str(rate_hz)]
     # In a folder of its own: MuJoCo writes MUJOCO_LOG.TXT into the working
     # folder on Crazyflow's model warnings.
@@ -46,20 +49,17 @@ def crazyflow_steps_per_second(agents: int, seconds: float, repeats: int, rate_h
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def _crazyflow(agents: int, seconds: float, repeats: int, rate_hz: int) -> dict:
+def _crazyflow(pos: np.ndarray, seconds: float, repeats: int, rate_hz: int) -> dict:
     import statistics
     import time
 
     import crazyflow  # noqa: F401 - first, before anything imports SciPy
     import jax
     import jax.numpy as jnp
-    import numpy as np
     from crazyflow.control import Control
     from crazyflow.sim import Sim
 
-    from swarm_mj.studies.bench import grid_positions
-
-    pos = grid_positions(agents)
+    agents = len(pos)
     sim = Sim(n_worlds=1, n_drones=agents, control=Control.state, freq=rate_hz, device="cpu")
     sim.reset()
     states = sim.data.states
@@ -87,6 +87,7 @@ def _crazyflow(agents: int, seconds: float, repeats: int, rate_hz: int) -> dict:
 
 
 if __name__ == "__main__":
-    name, agents, seconds, repeats, rate = sys.argv[1:6]
+    name, grid, seconds, repeats, rate = sys.argv[1:6]
     assert name == "crazyflow", name
-    print(json.dumps(_crazyflow(int(agents), float(seconds), int(repeats), int(rate))))
+    pos = np.array(json.loads(grid), dtype=float)
+    print(json.dumps(_crazyflow(pos, float(seconds), int(repeats), int(rate))))
