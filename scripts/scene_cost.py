@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import mujoco
@@ -37,12 +36,7 @@ from swarm_mj.studies import bench  # noqa: E402
 
 
 def us_per_step(model, bodies, force, steps: int) -> float:
-    data = mujoco.MjData(model)
-    data.xfrc_applied[bodies, 2] = force
-    start = time.perf_counter()
-    for _ in range(steps):
-        mujoco.mj_step(model, data)
-    return 1e6 * (time.perf_counter() - start) / steps
+    return 1e6 / bench.hovering_steps_per_second(model, bodies, force, steps * model.opt.timestep)
 
 
 def variants(agents: int):

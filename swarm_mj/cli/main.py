@@ -46,6 +46,7 @@ from swarm_mj.scenario import (
 from swarm_mj.sim.models import MODELS
 from swarm_mj.sim.models import model as get_model
 from swarm_mj.sim.simulate import Interrupted, simulate, status_detail
+from swarm_mj.studies.peers import PEERS
 
 EXIT_USER_ERROR = 2
 
@@ -180,7 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--against",
         action="append",
         default=[],
-        choices=["crazyflow"],
+        choices=PEERS,
         help="also time a peer's closed loop on the same grid and rate (needs .[peers])",
     )
     bench.add_argument("--json", action="store_true", help="print the numbers as JSON")

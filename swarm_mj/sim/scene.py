@@ -115,8 +115,8 @@ def build_swarm_scene(
         frame.add("freejoint", name="root")
         if lean:
             _inertia_on_frame(frame, root_body)
-            # Every body's inertia is set (the root's on its frame): none from geoms.
-            arena.compiler.inertiafromgeom = "false"
+    if lean:  # every body's inertia is set (the root's on its frame): none from geoms
+        arena.compiler.inertiafromgeom = "false"
 
     # The number of contacts, as a sensor: sensordata is an array MuJoCo
     # updates in place, which compiled code can watch (`swarm_mj.sim.kernels.fly`).

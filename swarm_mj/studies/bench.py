@@ -110,24 +110,31 @@ def hover_scenario(agents: int, seconds: float, vehicle: str = "crazyflie") -> S
     )
 
 
-def bare_steps_per_second(scenario: Scenario, seconds: float) -> float:
-    """Physics steps per wall second of the swarm scene with constant hover forces."""
+def hovering_steps_per_second(model, bodies: np.ndarray, force: float, seconds: float) -> float:
+    """Physics steps per wall second of `model` with a constant upward `force`
+    (N) on each of `bodies`, over `seconds` simulated."""
     import mujoco
 
+    data = mujoco.MjData(model)
+    data.xfrc_applied[bodies, 2] = force
+    steps = max(1, round(seconds / model.opt.timestep))
+    start = time.perf_counter()
+    for _ in range(steps):
+        mujoco.mj_step(model, data)
+    return steps / (time.perf_counter() - start)
+
+
+def bare_steps_per_second(scenario: Scenario, seconds: float) -> float:
+    """Physics steps per wall second of the swarm scene with constant hover forces."""
     from controllers.vehicle import load_vehicle
     from swarm_mj.sim.scene import build_swarm_scene
 
     path = vehicle_path(scenario.swarm.vehicle)
-    params = load_vehicle(path)
     start = np.asarray(scenario.swarm.start)
     scene = build_swarm_scene(path, start, scenario.all_obstacles, visual=False)  # as flown
-    data = mujoco.MjData(scene.model)
-    data.xfrc_applied[scene.body_ids, 2] = params.hover_thrust
-    steps = max(1, round(seconds / scene.model.opt.timestep))
-    start = time.perf_counter()
-    for _ in range(steps):
-        mujoco.mj_step(scene.model, data)
-    return steps / (time.perf_counter() - start)
+    return hovering_steps_per_second(
+        scene.model, scene.body_ids, load_vehicle(path).hover_thrust, seconds
+    )
 
 
 def plain_model(scenario: Scenario):
@@ -171,16 +178,9 @@ def numbers(values) -> str:
 
 def plain_steps_per_second(scenario: Scenario, seconds: float) -> float:
     """Physics steps per wall second of `plain_model`, with the hover forces."""
-    import mujoco
-
     model, bodies = plain_model(scenario)
-    data = mujoco.MjData(model)
-    data.xfrc_applied[bodies, 2] = model.body_mass[bodies] * -model.opt.gravity[2]
-    steps = max(1, round(seconds / model.opt.timestep))
-    start = time.perf_counter()
-    for _ in range(steps):
-        mujoco.mj_step(model, data)
-    return steps / (time.perf_counter() - start)
+    hover = float(model.body_mass[bodies[0]] * -model.opt.gravity[2])
+    return hovering_steps_per_second(model, bodies, hover, seconds)
 
 
 def loop_steps_per_second(scenario: Scenario, controller: str = "lqr") -> tuple[float, float]:

@@ -82,7 +82,7 @@ def _crazyflow(pos: np.ndarray, seconds: float, repeats: int, rate_hz: int) -> d
         sim.step(steps)
         jax.block_until_ready(sim.data.states.pos)
         rates.append(steps / (time.perf_counter() - start))
-    error = float(np.abs(np.asarray(sim.data.states.pos[0]) - pos).max())
+    error = float(np.linalg.norm(np.asarray(sim.data.states.pos[0]) - pos, axis=1).max())
     return {"steps_per_s": statistics.median(rates), "hover_error_m": error}
 
 
