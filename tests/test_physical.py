@@ -278,25 +278,29 @@ def test_a_tracking_leader_flies_its_path_whatever_its_lag():
     assert np.linalg.norm(pos - on_path, axis=1).max() > 0.01  # the vehicle does lag
 
 
-@pytest.mark.parametrize("vehicle", ["crazyflie", "research_quad"])
-def test_the_physics_scene_steps_as_the_full_one(vehicle):
+@pytest.mark.parametrize("vehicle", ["crazyflie", "research_quad", "third-party"])
+def test_the_physics_scene_steps_as_the_full_one(vehicle, tmp_path):
     """Without its visual geoms and sensors, fused into one body per vehicle, the
     scene the physical model flies moves exactly as the one that is rendered
-    (its one sensor counts the contacts)."""
+    (its one sensor counts the contacts). Also on issue 15's third-party file
+    (1.3 kg, its centre of mass off its origin and its axes turned)."""
     import mujoco
 
+    from models.generate import THIRD_PARTY, write_vehicle
     from swarm_mj.common.paths import vehicle_path
     from swarm_mj.sim.scene import build_swarm_scene
 
+    third_party = vehicle == "third-party"
+    path = write_vehicle(THIRD_PARTY, tmp_path) if third_party else vehicle_path(vehicle)
     start = np.array([[0.0, 0.0, 1.5], [1.0, 0.0, 1.5], [0.0, 1.0, 0.05]])  # one on the floor
-    full = build_swarm_scene(vehicle_path(vehicle), start)
-    lean = build_swarm_scene(vehicle_path(vehicle), start, visual=False)
+    full = build_swarm_scene(path, start)
+    lean = build_swarm_scene(path, start, visual=False)
     assert lean.model.ngeom < full.model.ngeom and lean.model.nsensor == 1  # contacts
     assert lean.model.nbody == len(start) + 1  # the world and one body per vehicle
     # A vehicle whose inertia sits at its origin on its own axes (the
     # Crazyflie; not research_quad, 7 mm off) flies as a "simple" body: a
     # diagonal mass matrix, as the vehicle file alone compiles it.
-    solo = mujoco.MjModel.from_xml_path(str(vehicle_path(vehicle)))
+    solo = mujoco.MjModel.from_xml_path(str(path))
     assert (lean.model.body_simple[lean.body_ids] == solo.body_simple[1]).all()
     assert solo.body_simple[1] == (vehicle == "crazyflie")
     rng = np.random.default_rng(3)
