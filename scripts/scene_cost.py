@@ -15,6 +15,8 @@ timed in turns in one run (median of --repeats, microseconds per `mj_step`):
 
     python scripts/scene_cost.py
     python scripts/scene_cost.py --agents 256 --steps 1000 --repeats 7
+    python scripts/scene_cost.py --agents 256 --timers   # MuJoCo's own timers, us a step
+    python scripts/scene_cost.py --agents 16 --motion    # Euler against the file's integrator
 """
 
 from __future__ import annotations
@@ -81,12 +83,67 @@ def variants(agents: int):
     }
 
 
+def timers(model, bodies, force, steps: int) -> dict[str, float]:
+    """MuJoCo's per-stage timers (`mjData.timer`), us a step, after a warm-up."""
+    data = mujoco.MjData(model)
+    data.xfrc_applied[bodies, 2] = force
+    mujoco.mj_step(model, data, nstep=50)
+    for t in data.timer:
+        t.duration, t.number = 0.0, 0
+    mujoco.mj_step(model, data, nstep=steps)
+    stages = [name for name in dir(mujoco.mjtTimer) if name.startswith("mjTIMER_")]
+    out = {}
+    for name in stages:
+        timer = data.timer[getattr(mujoco.mjtTimer, name)]
+        if timer.number:
+            out[name.removeprefix("mjTIMER_").lower()] = 1e6 * timer.duration / steps
+    return out
+
+
+def motion_gap(xml: str, bodies, force, steps: int = 3000, seed: int = 0) -> float:
+    """Largest qpos difference (m, or quaternion units) between the scene `xml`
+    with its own integrator and with Euler, after `steps` of the same random
+    wrenches: thrust 30% about `force` (N), torques of 1e-4 force N m."""
+    ends = []
+    for euler in (False, True):
+        model = mujoco.MjModel.from_xml_string(xml)
+        if euler:
+            model.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+        data = mujoco.MjData(model)
+        rng = np.random.default_rng(seed)
+        for _ in range(steps):
+            data.xfrc_applied[bodies, 2] = force * (1 + 0.3 * rng.standard_normal(len(bodies)))
+            data.xfrc_applied[bodies, 3:] = 1e-4 * force * rng.standard_normal((len(bodies), 3))
+            mujoco.mj_step(model, data)
+        ends.append(data.qpos.copy())
+    return float(np.abs(ends[0] - ends[1]).max())
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--agents", default="4,16,64,256")
     parser.add_argument("--steps", type=int, default=500, help="physics steps per timing")
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--timers", action="store_true", help="MuJoCo's stage timers instead")
+    parser.add_argument("--motion", action="store_true", help="Euler's motion gap instead")
     args = parser.parse_args(argv)
+    if args.timers or args.motion:
+        for n in (int(a) for a in args.agents.split(",")):
+            cases = variants(n)
+            if args.motion:
+                _, ids, force = cases["scene"]
+                scenario = bench.hover_scenario(n, 1.0)
+                path = vehicle_path(scenario.swarm.vehicle)
+                start = np.asarray(scenario.swarm.start)
+                xml = scenes.build_swarm_scene(path, start, visual=False).xml
+                gap = motion_gap(xml, ids, force)
+                print(f"N = {n}: Euler against the file's integrator, 3000 steps: {gap:.2e}")
+                continue
+            for name in ("scene", "fused inertia", "plain"):
+                stages = timers(*cases[name], args.steps)
+                cells = ", ".join(f"{k} {v:.1f}" for k, v in stages.items() if v >= 0.5)
+                print(f"N = {n}, {name} (us a step): {cells}")
+        return 0
     names = None
     for n in (int(a) for a in args.agents.split(",")):
         cases = variants(n)

@@ -108,3 +108,15 @@ def test_scene_cost_times_every_variant_of_the_flown_scene(capsys):
     assert script["main"](["--agents", "4", "--steps", "5", "--repeats", "1"]) == 0
     rows = capsys.readouterr().out.strip().splitlines()
     assert rows[0].startswith("| N | scene us") and rows[2].startswith("| 4 |")
+    # The integrator the file declares is not Euler's motion (why it is kept).
+    _, ids, force = cases["scene"]
+    scene = bench.hover_scenario(4, 1.0)
+    from swarm_mj.sim.scene import build_swarm_scene
+
+    xml = build_swarm_scene(
+        bench.vehicle_path(scene.swarm.vehicle), np.asarray(scene.swarm.start), visual=False
+    ).xml
+    assert script["motion_gap"](xml, ids, force, steps=300) > 1e-9
+    assert script["main"](["--agents", "4", "--steps", "5", "--timers"]) == 0
+    out = capsys.readouterr().out
+    assert "N = 4, fused inertia (us a step):" in out and "step " in out

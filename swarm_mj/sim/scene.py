@@ -177,10 +177,11 @@ def _inertia_on_frame(frame, root_body) -> None:
     its root fuses into. Fused, MuJoCo re-diagonalises the two inertias
     together and orders the principal moments by size (the Crazyflie's x and
     z axes swap), so the body is no longer "simple" (diagonal mass matrix)
-    and the inertia pass costs about 8 times as much (N = 256: 52 us a step
-    against 6.5). Set on the frame itself, a vehicle whose inertia the file
-    puts at its origin on its own axes (the Crazyflie; not research_quad,
-    whose centre of mass is 7 mm up) stays simple."""
+    and the inertia pass costs about 8 times as much (N = 256: 36 us a step
+    against 4.4, `scripts/scene_cost.py --timers`). Set on the frame itself,
+    a vehicle whose inertia the file puts at its origin on its own axes (the
+    Crazyflie; not research_quad, whose centre of mass is 7 mm up) stays
+    simple."""
     inertial = root_body.inertial
     frame.add(
         "inertial",
