@@ -27,7 +27,7 @@ from swarm_mj.sim.rotors import RotorForces, quat_to_mat
 
 N = 6
 PERIOD, STEPS = 0.1, 50
-TIMINGS = ("wall_time_s", "setup_time_s", "physical_setup_time_s", "versions")
+TIMINGS = ("wall_time_s", "setup_time_s", "versions")
 
 
 def _random_states(rng, n, count, start):

@@ -73,17 +73,18 @@ def test_metrics_record_the_versions_and_the_resolved_scenario():
 
 
 def _interrupt_at(monkeypatch, iteration):
-    """Make the planner raise KeyboardInterrupt (Ctrl-C) at `iteration`."""
+    """Make the planner raise KeyboardInterrupt (Ctrl-C) at `iteration`, as it
+    observes (the first thing a run does in an iteration)."""
     from swarm_mj.planning.planner import Planner
 
-    real = Planner.step
+    real = Planner.observe
 
-    def step(self, positions, velocities=None):
+    def observe(self, positions, velocities=None):
         if self.iteration == iteration:
             raise KeyboardInterrupt
         return real(self, positions, velocities)
 
-    monkeypatch.setattr(Planner, "step", step)
+    monkeypatch.setattr(Planner, "observe", observe)
 
 
 @pytest.mark.parametrize("model", ["ideal", "physical"])

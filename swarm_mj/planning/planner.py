@@ -13,7 +13,7 @@ physical model flies them and feeds back the measured positions.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -155,6 +155,7 @@ class Planner:
         self.method_name = method_name(self.method)
         # The built-ins are trusted (their output is not checked, nor wrapped).
         self.user_method = METHODS.get(self.method_name) is not type(self.method)
+        self._open: _Open | None = None  # the iteration observed, until advanced
 
     def _build_method(self, given, x0: np.ndarray, rng: np.random.Generator):
         """The method instance: `given` as is, or built from a class (the given
@@ -289,8 +290,19 @@ class Planner:
     # ------------------------------------------------------------------ step
 
     def step(self, positions: np.ndarray, velocities: np.ndarray | None = None) -> PlannerStep:
-        """Compute x(k+1) from x(k) (N, 3) m and advance the iteration counter.
-        `velocities` (N, 3) m/s: measured; None: (x(k) - x(k-1)) / dt."""
+        """Compute x(k+1) from x(k) (N, 3) m and advance the iteration counter:
+        `observe`, the method's `step(obs)`, then `advance`. `velocities`
+        (N, 3) m/s: measured; None: (x(k) - x(k-1)) / dt."""
+        obs = self.observe(positions, velocities)
+        return self.advance(self.ask(obs))
+
+    def observe(self, positions: np.ndarray, velocities: np.ndarray | None = None) -> Observation:
+        """Iteration k's observation from x(k): the roles, links, leader target
+        and repulsion of this iteration. `advance` then takes the waypoints
+        proposed for it (by the method, or by a policy: swarm_mj/env)."""
+        if self._open is not None:
+            k = self._open.obs.iteration
+            raise RuntimeError(f"iteration {k} was observed but not advanced")
         x = np.asarray(positions, dtype=float)
         k = self.iteration
         faults = self.scenario.faults
@@ -336,7 +348,19 @@ class Planner:
             repulsion=_frozen(push),
             waypoints=_frozen(self.previous_waypoints),
         )
-        nxt = self._guard(x, self._ask(obs), target)
+        self._open = _Open(obs, x, target, in_range, adj, delivered)
+        return obs
+
+    def advance(self, proposed: np.ndarray) -> PlannerStep:
+        """x(k+1) from the waypoints (N, 3) m proposed for the observed iteration,
+        through the guard (speed bound, safety filter, altitude floor), and the
+        iteration counter advanced."""
+        if self._open is None:
+            raise RuntimeError("advance before observe: no iteration is open")
+        k = self.iteration
+        obs, x, target, in_range, adj, delivered = self._open
+        self._open = None
+        nxt = self._guard(x, np.asarray(proposed, dtype=float), target)
         self.previous = x.copy()
         self.previous_waypoints = nxt.copy()
         self.iteration += 1
@@ -355,7 +379,7 @@ class Planner:
             ),
         )
 
-    def _ask(self, obs: Observation) -> np.ndarray:
+    def ask(self, obs: Observation) -> np.ndarray:
         """The method's waypoints (N, 3). A user's method that raises, or returns
         anything but N finite waypoints, stops the run (StepError)."""
         if not self.user_method:
@@ -463,6 +487,17 @@ class Planner:
             x, surface, obstacle_dist, self.eps_obstacle, **self.rep
         )
         return agents, obstacles
+
+
+class _Open(NamedTuple):
+    """What `observe` found for the iteration `advance` completes."""
+
+    obs: Observation
+    x: np.ndarray
+    target: np.ndarray
+    in_range: Graph
+    adj: Graph
+    delivered: np.ndarray
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:

@@ -7,52 +7,71 @@ from typing import Any
 import numpy as np
 
 from swarm_mj.common.errors import UserCodeError
+from swarm_mj.planning.interface import Observation
 from swarm_mj.scenario import Scenario
 from swarm_mj.sim.faults import Sensor
-from swarm_mj.sim.planners import new_planner, plan
+from swarm_mj.sim.planners import new_planner
 from swarm_mj.sim.record import IterationRecord
 from swarm_mj.sim.stall import StallWatch
 from swarm_mj.sim.streams import STREAM_NOISE
 
 
-def run_ideal(scenario: Scenario, x0: np.ndarray, streams, bar, method=None):
-    """The paper's integrator model: every agent reaches its waypoint (eq 1),
-    computed from its measured position (with `faults.position_noise`).
-    `method`: the planning method (see `Planner`); None: the scenario's.
-    Returns (trajectory, planner, status, None, extra)."""
-    dt = scenario.planner.dt
-    planner = new_planner(scenario, x0, streams, method)
-    record = IterationRecord(scenario.iterations, scenario.agents, dt, x0)
-    # No delay: an integrator knows where it is (where it was sent), and a
-    # delayed copy of its own position would feed back as a spurious dynamic.
-    sensor = Sensor(
-        x0,
-        None,
-        position_noise=scenario.faults.position_noise,
-        velocity_noise=0.0,
-        delay=0,
-        rng=streams[STREAM_NOISE],
-    )
-    status: dict[str, Any] = {"status": "ok"}
-    watch = StallWatch.of(scenario, planner)
-    done = 0
-    try:
-        for k in range(scenario.iterations):
-            if bar is not None:
-                bar.update(k)
-            measured, _ = sensor.read(record.positions[k])
-            out = plan(planner, measured)
-            record.step(k, out)
-            record.reached(k, out.positions, planner.active)
-            done = k + 1
-            stalled = None if watch is None else watch.update(done, out.positions)
-            if stalled is not None:
-                status = stalled
-                break
-    except KeyboardInterrupt:
-        status = {"status": "interrupted", "iterations_completed": done}
-    except UserCodeError as exc:  # the user's planner raised: keep what it completed
-        status = exc.status(done)
-    if bar is not None:
-        bar.update(done)
-    return record.as_dict(planner.slots, done), planner, status, None, {}
+class IdealRun:
+    """One run of the paper's integrator model, iteration by iteration (the
+    protocol of swarm_mj/sim/runs.py): every agent reaches its waypoint
+    (eq 1), computed from its measured position (with `faults.position_noise`).
+    `method`: the planning method (see `Planner`); None: the scenario's."""
+
+    def __init__(self, scenario: Scenario, x0: np.ndarray, streams, method=None):
+        self.scenario = scenario
+        self.planner = new_planner(scenario, x0, streams, method)
+        self.record = IterationRecord(scenario.iterations, scenario.agents, scenario.planner.dt, x0)
+        # No delay: an integrator knows where it is (where it was sent), and a
+        # delayed copy of its own position would feed back as a spurious dynamic.
+        self.sensor = Sensor(
+            x0,
+            None,
+            position_noise=scenario.faults.position_noise,
+            velocity_noise=0.0,
+            delay=0,
+            rng=streams[STREAM_NOISE],
+        )
+        self.status: dict[str, Any] = {"status": "ok"}
+        self.watch = StallWatch.of(scenario, self.planner)
+        self.done = 0  # iterations completed
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(N, 3) m: where the agents are now, x(done)."""
+        return self.record.positions[self.done]
+
+    def observe(self) -> Observation:
+        """The planner's observation of this iteration, from the measured positions."""
+        measured, _ = self.sensor.read(self.positions)
+        return self.planner.observe(measured)
+
+    def advance(self, proposed: np.ndarray) -> bool:
+        """The iteration with the `proposed` waypoints (N, 3) m, guarded by the
+        runner; every agent reaches its waypoint. True: the run stopped (a stall)."""
+        k = self.done
+        out = self.planner.advance(proposed)
+        self.record.step(k, out)
+        self.record.reached(k, out.positions, self.planner.active)
+        self.done = k + 1
+        stalled = None if self.watch is None else self.watch.update(self.done, out.positions)
+        if stalled is not None:
+            self.status = stalled
+            return True
+        return False
+
+    def stop(self, error: UserCodeError | None = None) -> None:
+        """Ctrl-C, or a user's code that raised (`error`): the run keeps the
+        iterations it completed."""
+        self.status = {"status": "interrupted", "iterations_completed": self.done}
+        if error is not None:
+            self.status = error.status(self.done)
+
+    def outcome(self) -> tuple:
+        """(trajectory, planner, status, contacts: None, extra metrics: none)."""
+        trajectory = self.record.as_dict(self.planner.slots, self.done)
+        return trajectory, self.planner, self.status, None, {}

@@ -2,7 +2,9 @@
 
     entry = model("physical")       # ScenarioError (one line) for an unknown name
     scenario = entry.prepare(scenario)
-    trajectory, planner, status, contacts, extra = entry.run(scenario, x0, streams, bar)
+    run = entry.open(scenario, x0, streams, controller, method)  # swarm_mj/sim/runs.py
+    fly(run, scenario.iterations, bar)
+    trajectory, planner, status, contacts, extra = run.outcome()
 
 Each entry says what the rest of the code needs of its model: the checks and
 defaults it applies to a scenario, the run itself, its progress weight, the
@@ -18,12 +20,11 @@ from typing import Any
 import numpy as np
 
 from swarm_mj.scenario import Scenario, ScenarioError, WindSpec
-from swarm_mj.sim.ideal import run_ideal
+from swarm_mj.sim.ideal import IdealRun
 
-# A run: (scenario as prepared, x(0), random streams, progress bar or None,
-# controller, planning method or None) -> (trajectory, planner, status,
-# contacts or None, extra metrics).
-Run = Callable[[Scenario, np.ndarray, Any, Any, str, Any], tuple]
+# A run opened: (scenario as prepared, x(0), random streams, controller,
+# planning method or None) -> the run (the protocol of swarm_mj/sim/runs.py).
+Open = Callable[[Scenario, np.ndarray, Any, Any, Any], Any]
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,7 @@ class Model:
     """A registered model.
 
     name: as `--model` and `metrics.json` spell it.
-    run: the run (`Run`).
+    open: opens a run (`Open`).
     weight: the cost of one iteration relative to a physical-model iteration
       (50 physics steps of a 4-vehicle swarm, about 1.1 ms), so that one
       progress bar over several runs moves at an even pace.
@@ -43,7 +44,7 @@ class Model:
     """
 
     name: str
-    run: Run
+    open: Open
     weight: float
     check: Callable[[Scenario], None] | None = None
     as_flown: Callable[[Scenario], Scenario] | None = None
@@ -70,8 +71,8 @@ class Model:
         return f"{self.name}{sep}{controller}" if self.controlled else self.name
 
 
-def _run_ideal(scenario, x0, streams, bar, controller, method=None):
-    return run_ideal(scenario, x0, streams, bar, method)
+def _open_ideal(scenario, x0, streams, controller, method=None):
+    return IdealRun(scenario, x0, streams, method)
 
 
 def _ideal_unmodelled(scenario: Scenario) -> str | None:
@@ -95,10 +96,10 @@ def _ideal_unmodelled(scenario: Scenario) -> str | None:
 
 
 # The physical model imports MuJoCo and the compiled loop: only when used.
-def _run_physical(scenario, x0, streams, bar, controller, method=None):
-    from swarm_mj.sim.physical import run_physical
+def _open_physical(scenario, x0, streams, controller, method=None):
+    from swarm_mj.sim.physical import PhysicalRun
 
-    return run_physical(scenario, controller, x0, streams, bar, method=method)
+    return PhysicalRun(scenario, controller, x0, streams, method)
 
 
 def _check_physical(scenario: Scenario) -> None:
@@ -124,10 +125,10 @@ def _physical_scenario(scenario: Scenario) -> Scenario:
 MODELS: dict[str, Model] = {
     m.name: m
     for m in (
-        Model("ideal", _run_ideal, weight=0.3, unmodelled=_ideal_unmodelled),
+        Model("ideal", _open_ideal, weight=0.3, unmodelled=_ideal_unmodelled),
         Model(
             "physical",
-            _run_physical,
+            _open_physical,
             weight=1.0,
             check=_check_physical,
             as_flown=_physical_scenario,

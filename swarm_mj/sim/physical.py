@@ -23,13 +23,14 @@ from controllers.reference import acceleration_limit
 from controllers.vehicle import VehicleError, vehicle_params
 from swarm_mj.common.errors import UserCodeError
 from swarm_mj.common.paths import vehicle_path
+from swarm_mj.planning.interface import Observation
 from swarm_mj.planning.methods import METHODS
-from swarm_mj.planning.planner import speed_bound
+from swarm_mj.planning.planner import PlannerStep, speed_bound
 from swarm_mj.scenario import Scenario, ScenarioError
 from swarm_mj.sim.contacts import ContactCounter
 from swarm_mj.sim.faults import Sensor, Wind
 from swarm_mj.sim.kernels import FLIPPED, OK, UNSTABLE, FlightLoop
-from swarm_mj.sim.planners import new_planner, plan
+from swarm_mj.sim.planners import new_planner
 from swarm_mj.sim.record import IterationRecord
 from swarm_mj.sim.stall import StallWatch
 from swarm_mj.sim.streams import STREAM_NOISE, STREAM_WIND
@@ -122,22 +123,6 @@ def vehicle_timestep_warning(scenario: Scenario) -> str | None:
     )
 
 
-def run_physical(
-    scenario: Scenario, controller, x0: np.ndarray, streams, progress=None, *, method=None
-) -> tuple:
-    """Fly the scenario; returns (trajectory, planner, status, contacts, extra metrics).
-
-    `controller`: a built-in's name (`controllers.CONTROLLERS`), or a user's
-    controller (controllers/interface.py): `package.module:ClassName`, a class
-    or an instance. `streams`: the run's random generators
-    (`swarm_mj.sim.streams.random_streams`); `method`: the planning method
-    (see `Planner`); None: the scenario's.
-    """
-    flight = _Flight(scenario, controller, x0, streams, method)
-    flight.fly(progress)
-    return flight.outcome()
-
-
 # ------------------------------------------------------------ FlightLoop and design
 # Every call into kernels.FlightLoop and the controller design, each in one place.
 
@@ -188,14 +173,19 @@ def _loop_fly(loop: FlightLoop, first, steps, step0, record_every, *, touching, 
 # ------------------------------------------------------------------ the flight
 
 
-class _Flight:
+class PhysicalRun:
     """One physical run: the scene, the flight loop, the sensing, the planner and
-    what is recorded and scored, flown iteration by iteration (`fly`)."""
+    what is recorded and scored, iteration by iteration (the protocol of
+    swarm_mj/sim/runs.py: `observe`, then `advance` with the waypoints).
+
+    `controller`: a built-in's name (`controllers.CONTROLLERS`), or a user's
+    controller (controllers/interface.py): `package.module:ClassName`, a class
+    or an instance. `streams`: the run's random generators
+    (`swarm_mj.sim.streams.random_streams`); `method`: the planning method
+    (see `Planner`); None: the scenario's.
+    """
 
     def __init__(self, scenario: Scenario, controller, x0: np.ndarray, streams, method=None):
-        import time
-
-        t_setup = time.perf_counter()
         # A user's controller (None: a built-in law, compiled into the loop).
         self.user = UserController.of(controller) if is_user_controller(controller) else None
         if self.user is None and controller not in CONTROLLERS:
@@ -227,9 +217,7 @@ class _Flight:
         self.healthy = True  # no vehicle failure yet (checked every step until one)
         self.fly_period = self._choose_period()
         self.live = np.ones(n, dtype=bool)
-        # Composing and compiling the scene and designing the controller are set-up,
-        # not the loop (at N = 64 they take longer than 2 s of flight).
-        self.setup_s = time.perf_counter() - t_setup
+        self._measured = (self.position, self.velocity)  # what this iteration measured
 
     # -------------------------------------------------------------- set-up
 
@@ -348,40 +336,34 @@ class _Flight:
         accel = accel + ACCEL_NOISE * self.noise_rng.standard_normal((n, 3))
         return self.estimator.update(accel, position, velocity)
 
-    def fly(self, progress=None) -> None:
-        """Every iteration, or up to a divergence or Ctrl-C."""
-        k_total = self.scenario.iterations
-        try:
-            for k in range(k_total):
-                if progress is not None:
-                    progress.update(k)
-                self._plan(k)
-                self.fly_period(k)
-                if self._diverged(k):
-                    break
-                self.record.reached(k, self.position, self.planner.active)
-                self.done = k + 1
-                self.saved = (
-                    self.done,
-                    self.loop.accumulators(),
-                    self.contacts.checkpoint(),
-                    self.status,
-                )
-                if self._stalled():
-                    break
-        except KeyboardInterrupt:
-            self._interrupted()
-        except UserCodeError as exc:  # a user's planner or controller raised
-            self._interrupted(exc)
-        if progress is not None:
-            progress.update(self.done)
+    def observe(self) -> Observation:
+        """The planner's observation of this iteration, from the measured state."""
+        self._measured = self.measure()
+        return self.planner.observe(*self._measured)
 
-    def _plan(self, k: int) -> None:
-        """Iteration k's waypoints from the measured state, handed to the loop,
-        and the first step's commands."""
+    def advance(self, proposed: np.ndarray) -> bool:
+        """The iteration with the `proposed` waypoints (N, 3) m, guarded by the
+        runner, flown for one planner period. True: the run stopped (a
+        divergence, or a stall)."""
+        k = self.done
+        self._plan(k, self.planner.advance(proposed))
+        self.fly_period(k)
+        if self._diverged(k):
+            return True
+        self.record.reached(k, self.position, self.planner.active)
+        self.done = k + 1
+        self.saved = (self.done, self.loop.accumulators(), self.contacts.checkpoint(), self.status)
+        return self._stalled()
+
+    def stop(self, error: UserCodeError | None = None) -> None:
+        """Ctrl-C, or a user's code that raised (`error`): back to the last
+        completed iteration's checkpoint."""
+        self._interrupted(error)
+
+    def _plan(self, k: int, out: PlannerStep) -> None:
+        """Iteration k's waypoints handed to the loop, and the first step's commands."""
         loop = self.loop
-        position, velocity = self.measure()
-        out = plan(self.planner, position, velocity)
+        position, velocity = self._measured
         self.record.step(k, out)
         self.live = self.planner.active
         loop.set_live(self.live)  # a lost vehicle's motors stop
@@ -546,7 +528,6 @@ class _Flight:
             "far_from_reference_share": far / max(samples, 1),
             "controller": self.controller,
             "physics_dt_s": self.dt,
-            "physical_setup_time_s": self.setup_s,
         }
         if self.scenario.faults.measurement_delay:
             extra["measurement_delay_steps"] = self.delay

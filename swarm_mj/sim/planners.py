@@ -8,9 +8,9 @@ from __future__ import annotations
 import numpy as np
 
 from swarm_mj.common.errors import UserClassError, UserCodeError, one_line
-from swarm_mj.planning.interface import StepError
+from swarm_mj.planning.interface import Observation, StepError
 from swarm_mj.planning.methods import METHODS, method_name
-from swarm_mj.planning.planner import Planner, PlannerStep
+from swarm_mj.planning.planner import Planner
 from swarm_mj.scenario import Scenario
 from swarm_mj.scenario.planners import planner_class
 
@@ -40,9 +40,10 @@ def new_planner(scenario: Scenario, x0: np.ndarray, streams, method=None) -> Pla
     return Planner(scenario, x0, streams[STREAM_LEADER], streams[STREAM_LINKS], method=built)
 
 
-def plan(planner: Planner, positions: np.ndarray, velocities=None) -> PlannerStep:
-    """`planner.step`, a user's planner failing as UserCodeError."""
+def ask(planner: Planner, obs: Observation) -> np.ndarray:
+    """The method's proposed waypoints for `obs` (`planner.ask`), a user's
+    planner failing as UserCodeError."""
     try:
-        return planner.step(positions, velocities)
+        return planner.ask(obs)
     except StepError as exc:
         raise UserCodeError("planner", exc.name, exc.iteration, exc.error) from exc.error

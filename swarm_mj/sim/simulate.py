@@ -20,6 +20,7 @@ from swarm_mj.scenario.vehicle_size import vehicle_radius as read_vehicle_radius
 from swarm_mj.sim import metrics as m
 from swarm_mj.sim.models import MODELS  # noqa: F401  (re-exported: `choices=MODELS`)
 from swarm_mj.sim.models import model as get_model
+from swarm_mj.sim.runs import fly
 from swarm_mj.sim.stall import arrival_radius
 from swarm_mj.sim.start import initial_positions
 from swarm_mj.sim.streams import STREAM_START, random_streams
@@ -156,10 +157,10 @@ def simulate(
         scenario = with_planner(scenario, planner)
     entry = get_model(model)
 
-    radius = vehicle_radius(scenario)
-    scenario = entry.prepare(scenario)
-    streams = random_streams(scenario.seed)
-    x = initial_positions(scenario, streams[STREAM_START], radius)
+    run = open_run(scenario, entry, controller, planner)
+    scenario = run.scenario
+    # Composing and compiling the scene and designing the controller are set-up,
+    # not the loop (at N = 64 they take longer than 2 s of flight).
     setup_s = time.perf_counter() - t_setup
 
     bar = None
@@ -167,21 +168,39 @@ def simulate(
         bar = Progress(scenario.iterations, f"{scenario.name} ({model})", weight=entry.weight)
     t_loop = time.perf_counter()
     try:
-        flight = entry.run(scenario, x, streams, bar, controller, planner)
+        fly(run, scenario.iterations, bar)
     finally:
         if bar is not None:
             bar.close()
-    trajectory, planner, status, contacts, extra = flight
     wall_s = time.perf_counter() - t_loop
-    scene_s = extra.pop("physical_setup_time_s", 0.0)  # scene and controller, before the loop
-    setup_s += scene_s
-    wall_s -= scene_s
+    return finish(run, model, setup_s=setup_s, wall_s=wall_s)
+
+
+def open_run(scenario: Scenario, entry, controller: Any = "lqr", planner=None):
+    """The model `entry`'s run of a loaded scenario (swarm_mj/sim/runs.py), at
+    its iteration 0: the scenario checked and prepared for the model, its
+    random streams and start positions. `run.scenario` is the scenario as
+    flown, `run.radius` the vehicle's collision radius."""
+    radius = vehicle_radius(scenario)
+    scenario = entry.prepare(scenario)
+    streams = random_streams(scenario.seed)
+    x = initial_positions(scenario, streams[STREAM_START], radius)
+    run = entry.open(scenario, x, streams, controller, planner)
+    run.radius = radius
+    return run
+
+
+def finish(run, model: str, *, setup_s: float | None = None, wall_s: float | None = None) -> Result:
+    """The `Result` of a run: its metrics scored on what it completed (as
+    `simulate` scores it). Interrupted: raised with the partial result."""
+    scenario = run.scenario
+    trajectory, planner, status, contacts, extra = run.outcome()
     if status["status"] == "interrupted" and status["iterations_completed"] == 0:
         raise Interrupted(None)
     if status["status"] == "error" and status["iterations_completed"] == 0:
         # Nothing completed to keep: the user's class cannot fly this scenario.
         raise UserClassError(f"{scenario.source}: {status['error']} (at iteration 0)")
-    metrics = score(scenario, model, planner, trajectory, radius, contacts, status)
+    metrics = score(scenario, model, planner, trajectory, run.radius, contacts, status)
     metrics.update(extra)
     metrics["warnings"] = planner.notes + run_warnings(scenario, model, metrics)
     metrics.update(setup_time_s=setup_s, wall_time_s=wall_s)
