@@ -15,7 +15,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 # Lowest first. `swarm_mj/__init__.py` is the public door above them all.
-ROOMS = ["common", "planning", "scenario", "sim", "outputs", "studies", "cli"]
+ROOMS = ["common", "planning", "scenario", "sim", "outputs", "env", "studies", "cli"]
 PLANNING_FORBIDDEN = ("mujoco", "numba", "dm_control", "controllers")
 
 

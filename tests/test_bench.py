@@ -120,3 +120,14 @@ def test_scene_cost_times_every_variant_of_the_flown_scene(capsys):
     assert script["main"](["--agents", "4", "--steps", "5", "--timers"]) == 0
     out = capsys.readouterr().out
     assert "N = 4, fused inertia (us a step):" in out and "step " in out
+
+
+def test_bench_env_rows_time_the_env_against_the_loop_it_wraps(capsys):
+    pytest.importorskip("pettingzoo")
+    (ideal,) = bench.env_rows([4], models=("ideal",), seconds=0.5, repeats=1)
+    assert ideal.agents == 4 and ideal.model == "ideal" and ideal.env_steps_per_s > 0
+    assert ideal.wrapper_cost == ideal.loop_steps_per_s / ideal.env_steps_per_s - 1
+    args = ["bench", "--agents", "4", "--seconds", "0.2", "--repeats", "1", "--planner-agents", "4"]
+    assert main([*args, "--env", "--env-agents", "4", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {(r["agents"], r["model"]) for r in out["env"]} == {(4, "ideal"), (4, "physical")}

@@ -7,7 +7,8 @@
     swarm-mj compare SCENARIO [--controller lqr|pid|se3|both] [--seed N]
                  [--set KEY=VALUE ...] [--out DIR] [--video]
     swarm-mj render RUN_DIR [--out FILE.mp4] [video options]
-    swarm-mj bench [--agents 4,16,64,256] [--seconds S] [--repeats R] [--against crazyflow] [--json]
+    swarm-mj bench [--agents 4,16,64,256] [--seconds S] [--repeats R] [--against crazyflow]
+                   [--env] [--json]
     swarm-mj sweep SCENARIO --seeds 0:100 [--grid KEY=V1,V2,... ...] [--set KEY=VALUE ...]
                  [--model ideal|physical] [--controller lqr|pid|se3] [--out DIR]
                  [--address auto|HOST:PORT] [--workers N] [--force]
@@ -183,6 +184,17 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         choices=PEERS,
         help="also time a peer's closed loop on the same grid and rate (needs .[peers])",
+    )
+    bench.add_argument(
+        "--env",
+        action="store_true",
+        help="also time the RL environments against the loop they wrap (needs .[rl])",
+    )
+    bench.add_argument(
+        "--env-agents",
+        type=agent_counts,
+        default=[4, 16],
+        help="swarm sizes for --env (default: 4,16)",
     )
     bench.add_argument("--json", action="store_true", help="print the numbers as JSON")
 
@@ -505,6 +517,8 @@ def _bench(args) -> int:
     against = tuple(dict.fromkeys(args.against))
     for name in against:
         peers.check_available(name)
+    if args.env:
+        bench.check_env_available()
     info = bench.machine()
     rows = []
     for n in args.agents:
@@ -512,6 +526,13 @@ def _bench(args) -> int:
         rows += bench.run([n], args.seconds, args.repeats, args.controller, against)
     print("bench: planner alone ...", file=sys.stderr, flush=True)
     planner = bench.planner_rows(tuple(args.planner_agents), repeats=args.repeats)
+    env_rows = []
+    if args.env:
+        print("bench: RL environments ...", file=sys.stderr, flush=True)
+        env_rows = bench.env_rows(
+            args.env_agents, seconds=max(args.seconds, 5.0), repeats=args.repeats,
+            controller=args.controller,
+        )  # fmt: skip
     if args.json:
         out = {
             "machine": info,
@@ -521,6 +542,7 @@ def _bench(args) -> int:
             "against": list(against),
             "rows": [r.to_json() for r in rows],
             "planner_ms_per_iteration": planner,
+            "env": [r.to_json() for r in env_rows],
         }
         print(json.dumps(out, indent=1))
         return 0
@@ -530,6 +552,9 @@ def _bench(args) -> int:
         f"median of {args.repeats}"
     )
     print(bench.table(rows, planner))
+    if env_rows:
+        print()
+        print(bench.env_table(env_rows))
     return 0
 
 

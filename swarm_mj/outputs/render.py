@@ -310,6 +310,71 @@ def _plan(scenario: Scenario, trajectory: dict, options: VideoOptions, label: st
     )
 
 
+class StillRenderer:
+    """Frames of a swarm as it is now, one at a time (the RL environments'
+    `rgb_array`): the video's painter on a plan of one frame, its scene
+    composed once at x(0)."""
+
+    def __init__(self, scenario: Scenario, start: np.ndarray, options: VideoOptions):
+        self.scenario, self.start, self.options = scenario, np.asarray(start, float), options
+        self.fixed = method_attribute(scenario.planner.method, "holds_orientation", False)
+        self._painter: _Painter | None = None
+        self._camera: _Camera | None = None
+
+    def draw(self, poses, active, links, leader: int, target, single_file: bool, slots,
+             time_s: float, iteration: int) -> np.ndarray:  # fmt: skip
+        """The frame (height, width, 3) uint8 of `poses` (N, 7: x y z qw qx qy
+        qz) with the live vehicles `active` (N,), the `links` (L, 2) that
+        carried messages, the leader and its `target` (3,) and the pattern's
+        `slots` (N, 3), captioned with `time_s` and `iteration`."""
+        poses = np.asarray(poses, float)
+        active = np.asarray(active, bool)
+        if self._camera is None:  # the chase camera eases from frame to frame
+            self._camera = _Camera(self.options.camera, poses[None, :, :3], active[None])
+        else:
+            self._camera.xyz, self._camera.live = poses[None, :, :3], active[None]
+        self._camera.at(0)
+        k = int(iteration)
+        slots = np.asarray(slots, float)
+        sw = self.scenario.swarm
+        plan = _Plan(
+            options=self.options,
+            vehicle=str(vehicle_path(sw.vehicle)),
+            start=self.start,
+            obstacles=tuple(self.scenario.all_obstacles),
+            comm_range=sw.comm_range,
+            links=[np.asarray(links, int).reshape(-1, 2)],
+            times=np.array([float(time_s)]),
+            poses=poses[None],
+            iters=np.array([k]),
+            frame_active=active[None],
+            positions=poses[None, :, :3],
+            active=active[None],
+            # Per-iteration arrays the painter indexes at iteration k.
+            leaders=np.broadcast_to(np.int64(leader), (k + 1,)),
+            targets=np.broadcast_to(np.asarray(target, float), (k + 1, 3)),
+            single_file=np.broadcast_to(bool(single_file), (k + 1,)),
+            slots=slots,
+            shape_edges=_shape_edges(slots, sw.spacing, sw.formation),
+            fixed=self.fixed,
+            azimuth=float(self._camera.cam.azimuth),
+            elevation=float(self._camera.cam.elevation),
+            lookat=np.asarray(self._camera.lookat, float)[None],
+            distance=np.array([self._camera.distance]),
+            name=self.scenario.name,
+            pace="",
+        )
+        if self._painter is None:
+            self._painter = _Painter(plan)
+        self._painter.plan = plan
+        return self._painter.paint(0)
+
+    def close(self) -> None:
+        if self._painter is not None:
+            self._painter.close()
+            self._painter = None
+
+
 class _Painter:
     """A scene and an offscreen renderer that draw any frame of a plan."""
 

@@ -35,6 +35,9 @@ class ContactCounter:
         self.steps = steps_per_iteration
         self.counts = {"agent_agent": 0, "agent_obstacle": 0, "ground": 0, "lost_vehicle": 0}
         self.events: list[dict] = []
+        # (N,) the live vehicles that began a contact since their reader last
+        # cleared it (the RL environments end an agent's episode on one).
+        self.touched = np.zeros(agents, dtype=bool)
 
     def update(self, data, step: int, live: np.ndarray | None = None) -> None:
         """Count the contacts of physics step `step`; `live`: (N,) the vehicles
@@ -77,6 +80,7 @@ class ContactCounter:
                 self.counts["lost_vehicle"] += 1  # only lost vehicles involved
                 continue
             self.counts[kind] += 1
+            self.touched[list(agents)] = True
             if len(self.events) < 50:
                 self.events.append(
                     {

@@ -67,13 +67,17 @@ def slot_residuals(positions: np.ndarray, slots: np.ndarray, active: np.ndarray)
     return out
 
 
-def agent_formation_errors(x: np.ndarray, desired: np.ndarray, active: np.ndarray) -> np.ndarray:
+def agent_formation_errors(
+    x: np.ndarray, desired: np.ndarray, active: np.ndarray, distances: np.ndarray | None = None
+) -> np.ndarray:
     """(N,): each active agent's share of `formation_error` at one sample: the mean
     over its active partners j of | ||x_i - x_j|| - d_ij | / d_ij (0 for an
     inactive agent or one without partners). x (N, 3) m, desired (N, N) m,
-    active (N,) bool. O(N^2): for a report, not a loop."""
+    active (N,) bool; `distances` (N, N) m: x's, if already known. O(N^2)."""
     pairs = active[:, None] & active[None, :] & (desired > 0)
-    rel = np.abs(_distances(x[None])[0] - desired) / np.where(desired > 0, desired, 1.0)
+    if distances is None:
+        distances = _distances(x[None])[0]
+    rel = np.abs(distances - desired) / np.where(desired > 0, desired, 1.0)
     count = pairs.sum(axis=1)
     return np.where(count > 0, (rel * pairs).sum(axis=1) / np.maximum(count, 1), 0.0)
 
@@ -107,6 +111,14 @@ def obstacle_distance(positions: np.ndarray, obstacles: ObstacleSet) -> np.ndarr
     return dist.min(axis=1).reshape(t, n)
 
 
+def sphere_contacts(pair_distance, obstacle_distance, altitude, radius: float) -> tuple:
+    """(pairs, obstacles, ground) bool: the vehicle spheres of `radius` (m)
+    touching, from their centres' distances: to each other (`pair_distance`),
+    to the nearest obstacle surface, and their altitude (m). The ideal
+    model's contacts (`collisions`; the physical model has MuJoCo's)."""
+    return pair_distance < 2.0 * radius, obstacle_distance < radius, altitude < radius
+
+
 def collisions(
     positions: np.ndarray,
     active: np.ndarray,
@@ -130,9 +142,12 @@ def collisions(
     for sl in _chunks(positions.shape[0]):
         dist = _distances(positions[sl])[:, iu, ju]
         both = active[sl][:, iu] & active[sl][:, ju]
-        pair_hit = (dist < 2.0 * radius) & both
-        obst_hit = (obst_dist[sl] < radius) & active[sl]
-        ground_hit = (positions[sl, :, 2] < radius) & active[sl]
+        pair_hit, obst_hit, ground_hit = sphere_contacts(
+            dist, obst_dist[sl], positions[sl, :, 2], radius
+        )
+        pair_hit &= both
+        obst_hit &= active[sl]
+        ground_hit &= active[sl]
         for offset in range(pair_hit.shape[0]):
             t = sl.start + offset
             for kind, hit, prev, who in (

@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from swarm_mj.common.paths import vehicle_path
-from swarm_mj.scenario import Scenario, load_scenario
+from swarm_mj.scenario import Scenario, ScenarioError, load_scenario
 
 SPACING = 1.0  # m between hovering vehicles: twice the safety distance
 ALTITUDE = 1.5  # m
@@ -205,6 +205,132 @@ def planner_ms_per_iteration(agents: int, iterations: int = 20) -> float:
     for _ in range(iterations):
         x = planner.step(x).positions
     return 1e3 * (time.perf_counter() - start) / iterations
+
+
+@dataclass(frozen=True)
+class EnvRow:
+    """The RL environment (swarm_mj/env) beside the loop it wraps: the
+    built-in consensus method flown through the PettingZoo env, its waypoints
+    as the actions (the same run as `simulate`'s: tests/test_env.py). The loop's
+    own share is timed inside the same episode: the run's `observe` and
+    `advance` and the method's `step`, which is what `simulate` does per
+    iteration; the env's time is its `step` calls and the method's `step` (the
+    policy's own arithmetic and dict of actions are not timed)."""
+
+    agents: int
+    model: str
+    planner_dt_s: float
+    env_steps_per_s: float  # env.step calls (planner iterations) per second of env time
+    loop_steps_per_s: float  # the same iterations, the loop's own work alone
+
+    @property
+    def wrapper_cost(self) -> float:
+        """The env's time per iteration over the loop's, less one."""
+        return self.loop_steps_per_s / self.env_steps_per_s - 1.0
+
+    def to_json(self) -> dict:
+        return {**asdict(self), "wrapper_cost": self.wrapper_cost}
+
+
+def check_env_available() -> None:
+    """Refuse, in one line, --env without the rl extra."""
+    import importlib.util
+
+    for name in ("gymnasium", "pettingzoo"):
+        if importlib.util.find_spec(name) is None:
+            raise ScenarioError(
+                f"--env: {name} is not installed; pip install 'swarm-mj[rl]' (docs/rl.md)"
+            )
+
+
+def consensus_policy(env, model: str):
+    """(the consensus method, the scenario `simulate` flies it on) for a reset
+    `env`: the built-in method the env's policy calls, built as a run builds it."""
+    from dataclasses import replace
+
+    from swarm_mj.planning.methods import METHODS
+    from swarm_mj.sim.models import model as get_model
+
+    task = env.task
+    flown = task.scenario.replace(planner=replace(task.scenario.planner, method="consensus"))
+    method = METHODS["consensus"](
+        get_model(model).prepare(flown), task.start.copy(), np.random.default_rng(0)
+    )
+    return method, flown
+
+
+def env_steps_per_second(scenario: Scenario, model: str, controller: str = "lqr"):
+    """(env steps per wall second, the loop's own iterations per wall second)
+    of the consensus method flown through the env on `scenario`, one episode."""
+    from swarm_mj.env import parallel_env
+
+    env = parallel_env(scenario, model, controller=controller)
+    env.reset()
+    method, _ = consensus_policy(env, model)
+    names, task = env.possible_agents, env.task
+    loop_s, env_s = [0.0], [0.0]  # the loop's own work; the env's calls and the method
+
+    def timed(call, *totals):
+        def wrapped(*args):
+            start = time.perf_counter()
+            out = call(*args)
+            for total in totals:
+                total[0] += time.perf_counter() - start
+            return out
+
+        return wrapped
+
+    run = task.run
+    run.observe, run.advance = timed(run.observe, loop_s), timed(run.advance, loop_s)
+    step, env_step = timed(method.step, loop_s, env_s), timed(env.step, env_s)
+    steps = 0
+    while env.agents:
+        obs = task.planner_obs
+        move = step(obs) - obs.positions  # the policy: its arithmetic and dict are not timed
+        env_step({a: move[i] for i, a in enumerate(names)})
+        steps += 1
+    return steps / env_s[0], steps / loop_s[0]
+
+
+def env_rows(
+    agents: list[int],
+    models: tuple[str, ...] = ("ideal", "physical"),
+    seconds: float = 5.0,
+    repeats: int = 3,
+    controller: str = "lqr",
+) -> list[EnvRow]:
+    """The env rows, one per swarm size and model (medians of `repeats`)."""
+    rows = []
+    for n in agents:
+        scenario = hover_scenario(n, seconds)
+        for model in models:
+            env_steps_per_second(hover_scenario(n, 0.5), model, controller)  # warm-up
+            pairs = [env_steps_per_second(scenario, model, controller) for _ in range(repeats)]
+            rows.append(
+                EnvRow(
+                    agents=n,
+                    model=model,
+                    planner_dt_s=scenario.planner.dt,
+                    env_steps_per_s=statistics.median(p[0] for p in pairs),
+                    loop_steps_per_s=statistics.median(p[1] for p in pairs),
+                )
+            )
+    return rows
+
+
+def env_table(rows: list[EnvRow]) -> str:
+    """One markdown row per swarm size and model."""
+    lines = [
+        "| N | model | env steps/s | RTF | the loop alone, iterations/s | env cost over the loop |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        rtf = r.env_steps_per_s * r.planner_dt_s
+        lines.append(
+            f"| {r.agents} | {r.model} | {r.env_steps_per_s:,.0f} | {rtf:.0f} "
+            f"| {r.loop_steps_per_s:,.0f} | {r.wrapper_cost:+.0%} |"
+        )
+    return "\n".join(lines)
 
 
 def run(
