@@ -77,3 +77,25 @@ def test_the_flocking_example_main_prints_its_metrics(capsys):
         sys.path.remove(str(EXAMPLES))
     out = capsys.readouterr().out
     assert "goal_reached" in out and m["goal_reached"] is True
+
+
+def test_the_rl_example_learns_and_flies_its_policy_in_both_models(examples_importable, tmp_path):
+    """examples/rl_formation.py, shortened: the cross-entropy method improves
+    its policy in the ideal model, which is then flown in both models beside
+    the built-in consensus method (the report and the figure of docs/rl.md)."""
+    import json
+
+    import rl_formation
+
+    args = ["--generations", "4", "--population", "8", "--eval-seeds", "1", "--out", str(tmp_path)]
+    assert rl_formation.main(args) == 0
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert (tmp_path / "learning_curve.png").stat().st_size > 10_000
+    curve = np.array(report["curve"])  # (generations, [mean, elite])
+    assert curve.shape == (4, 2) and np.all(curve[:, 1] >= curve[:, 0])
+    assert curve[-1, 0] > curve[0, 0]  # the population improves on the zero policy's neighbourhood
+    for model in ("ideal", "physical"):
+        s = report["summary"][model]
+        assert np.isfinite(s["return"]) and s["consensus_formation_error_final"] < 0.05
+    gap = report["summary"]["physical"]["formation_error_final"]
+    assert report["ideal_physical_gap"] == gap - report["summary"]["ideal"]["formation_error_final"]
