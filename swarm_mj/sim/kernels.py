@@ -35,6 +35,7 @@ import os
 from collections import namedtuple
 
 import mujoco
+import numba
 import numpy as np
 from llvmlite import ir
 from numba.core import types
@@ -48,11 +49,23 @@ from controllers.vehicle import VehicleParams
 from swarm_mj.sim import rotors
 
 _compiled, _inlined = decorators(__file__, depends=(rotors.__file__,))
+# `fly` releases the GIL while it steps (MuJoCo's C step included): blocks of
+# worlds fly side by side in threads (swarm_mj/sim/worlds.py).
+_released = numba.njit(error_model="numpy", cache=True, nogil=True)
 
-# Per vehicle: every law's state, and the position error after the last step.
-STATE = np.dtype(
-    fields(reference.STATE, lqr.STATE, pid.STATE, se3.STATE, rotors.STATE, [("error", "f8", 3)])
-)
+# The loop's own per-vehicle fields: the position error after the last step;
+# the vehicle's own share of the run's scores (a world of many in one scene
+# is scored on its vehicles: swarm_mj/sim/worlds.py); 1.0 while its failures
+# are looked for (a world whose vehicle failed stops looking, as a run does).
+LOOP_STATE = [
+    ("error", "f8", 3),
+    ("score_sq_err", "f8"),
+    ("score_far", "f8"),
+    ("score_samples", "f8"),
+    ("watched", "f8"),
+]
+# Per vehicle: every law's state, and the loop's own.
+STATE = np.dtype(fields(reference.STATE, lqr.STATE, pid.STATE, se3.STATE, rotors.STATE, LOOP_STATE))
 # The loop's own constants: the physics step and the failure and scoring bounds.
 LOOP_CONSTANTS = [
     ("dt", "f8"),
@@ -154,10 +167,13 @@ def _step(b, score, control, use_measured, check, controller, work, rot):
                 err_sq += e * e
             if s.live > 0.0:
                 sc.sq_err += err_sq
+                s.score_sq_err += err_sq
                 if err_sq > c.far_sq:
                     sc.far += 1.0
+                    s.score_far += 1.0
                 sc.samples += 1.0
-                if check:
+                s.score_samples += 1.0
+                if check and s.watched > 0.0:
                     if flipped < 0 and z_up(qpos[pa + 3 : pa + 7]) < 0.0:
                         flipped = i
                     v_sq = qvel[va] ** 2 + qvel[va + 1] ** 2 + qvel[va + 2] ** 2
@@ -252,7 +268,7 @@ def _call_mj_step(typingctx, function, model, data):
     return types.void(types.int64, types.int64, types.int64), codegen
 
 
-@_compiled
+@_released
 def fly(b, m, wind, first, steps, step0, record_every, touching, check, controller):
     """Physics steps `first`, first + 1, ... of a planner period of `steps`, each
     `mj_step` (through its C address, with the model's and data's: `m`) then
@@ -355,6 +371,7 @@ class FlightLoop:
         st["efficiency"] = 1.0
         st["b3_des"][:, 2] = 1.0
         st["live"] = 1.0
+        st["watched"] = 1.0
         self.state = st
         self.scalars = np.zeros(1, SCALARS)
         self.scalars["first"] = 1.0

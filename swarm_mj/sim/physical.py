@@ -519,28 +519,35 @@ class PhysicalRun:
 
     def _extra(self) -> dict:
         """The physical model's own metrics."""
-        import mujoco
-
-        sq_err, samples, far = self.loop.accumulators()
-        extra = {
-            "tracking_rmse": float(np.sqrt(sq_err / max(samples, 1))),
-            # Crazyswarm2's simulated flight test: the share of samples off the reference.
-            "far_from_reference_share": far / max(samples, 1),
-            "controller": self.controller,
-            "physics_dt_s": self.dt,
-        }
+        extra = physical_metrics(self.loop.accumulators(), self.controller, self.dt, self.data)
         if self.scenario.faults.measurement_delay:
             extra["measurement_delay_steps"] = self.delay
             extra["measurement_delay_s"] = self.delay * self.dt  # as applied, in whole steps
-        # Warnings that leave the state finite but the physics suspect (a full
-        # contact buffer drops contacts): reported, not fatal.
-        data = self.data
-        extra["mujoco_warnings"] = {
-            name.removeprefix("mjWARN_").lower(): int(data.warning[w].number)
-            for name, w in mujoco.mjtWarning.__members__.items()
-            if name != "mjNWARNING" and w not in _INSTABILITY and data.warning[w].number
-        }
         return extra
+
+
+def physical_metrics(accumulators: tuple, controller: str, dt: float, data) -> dict:
+    """The physical model's own metrics from the tracking `accumulators`
+    (sum of squared errors, samples, samples far from the reference) and
+    MuJoCo's warning counts in `data`."""
+    import mujoco
+
+    sq_err, samples, far = accumulators
+    # Warnings that leave the state finite but the physics suspect (a full
+    # contact buffer drops contacts): reported, not fatal.
+    warnings = {
+        name.removeprefix("mjWARN_").lower(): int(data.warning[w].number)
+        for name, w in mujoco.mjtWarning.__members__.items()
+        if name != "mjNWARNING" and w not in _INSTABILITY and data.warning[w].number
+    }
+    return {
+        "tracking_rmse": float(np.sqrt(sq_err / max(samples, 1))),
+        # Crazyswarm2's simulated flight test: the share of samples off the reference.
+        "far_from_reference_share": far / max(samples, 1),
+        "controller": controller,
+        "physics_dt_s": dt,
+        "mujoco_warnings": warnings,
+    }
 
 
 def make_controller(name: str, model, n: int, dt: float) -> SwarmController:

@@ -181,13 +181,19 @@ def open_run(scenario: Scenario, entry, controller: Any = "lqr", planner=None):
     its iteration 0: the scenario checked and prepared for the model, its
     random streams and start positions. `run.scenario` is the scenario as
     flown, `run.radius` the vehicle's collision radius."""
-    radius = vehicle_radius(scenario)
-    scenario = entry.prepare(scenario)
-    streams = random_streams(scenario.seed)
-    x = initial_positions(scenario, streams[STREAM_START], radius)
+    scenario, radius, streams, x = start_of(scenario, entry)
     run = entry.open(scenario, x, streams, controller, planner)
     run.radius = radius
     return run
+
+
+def start_of(scenario: Scenario, entry) -> tuple:
+    """(the scenario as the model `entry` flies it, the vehicle's collision
+    radius, the run's random streams, x(0) (N, 3) m)."""
+    radius = vehicle_radius(scenario)
+    scenario = entry.prepare(scenario)
+    streams = random_streams(scenario.seed)
+    return scenario, radius, streams, initial_positions(scenario, streams[STREAM_START], radius)
 
 
 def finish(run, model: str, *, setup_s: float | None = None, wall_s: float | None = None) -> Result:

@@ -1,0 +1,397 @@
+"""Many worlds per process: K physical runs of the same shape flown together.
+
+For sweeps and Monte Carlo: K scenarios (seeds, grid points) with the same
+vehicle, swarm size, physics and planner steps, speed bound and controller go
+into one MuJoCo scene, K swarms that cannot touch (each world's vehicles and
+obstacles have a collision bit of their own; the floor has all of them),
+stepped by one `mj_step` and one compiled control loop over all K N vehicles
+(`kernels.fly`). Each world keeps what makes it a run of its own: its planner
+(run in Python, world by world), its random streams, its record, contacts,
+stall watch, status and scores, read from its vehicles alone. Without
+contacts between its vehicles and the others' (there are none: the bits) and
+with MuJoCo's per-tree dynamics, a world's motion is its single run's, bit
+for bit (tests/test_worlds.py): its metrics equal `simulate`'s.
+
+Blocks of at most MAX_WORLDS worlds (one collision bit each) fly in threads:
+the compiled loop releases the GIL while it steps, so one block's planners
+run while another's physics does.
+
+    results = fly_worlds([scenario.replace(seed=s) for s in range(64)], "lqr")
+
+A scenario a world cannot fly as its single run would (noisy or delayed
+sensing, a user's controller; `batchable` says why) is flown by `simulate`,
+and so is a block whose physics went unstable (MuJoCo resets the whole
+scene's state: every world of the block is flown again alone).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from controllers.vehicle import vehicle_params
+from swarm_mj.common.errors import UserCodeError
+from swarm_mj.common.paths import vehicle_path
+from swarm_mj.planning.planner import speed_bound
+from swarm_mj.scenario import Scenario
+from swarm_mj.sim.contacts import ContactCounter
+from swarm_mj.sim.faults import Wind
+from swarm_mj.sim.kernels import FLIPPED, OK, UNSTABLE
+from swarm_mj.sim.models import model as get_model
+from swarm_mj.sim.physical import (
+    FAR_FROM_REFERENCE,  # noqa: F401  (the scores' bound: the same as a run's)
+    RECORD_HZ,
+    _bind,
+    _bind_mujoco,
+    _design,
+    _diverged_agent,
+    _loop_fly,
+    _loop_step,
+    _new_loop,
+    check_timestep,
+    physical_metrics,
+)
+from swarm_mj.sim.planners import ask, new_planner
+from swarm_mj.sim.record import IterationRecord
+from swarm_mj.sim.simulate import Result, finish, simulate, start_of
+from swarm_mj.sim.stall import StallWatch
+from swarm_mj.sim.streams import STREAM_WIND
+from swarm_mj.sim.user_controller import is_user_controller
+
+# Worlds per scene: one collision bit each of MuJoCo's 32 (contype and
+# conaffinity are ints), the floor's bit pattern has all of them.
+MAX_WORLDS = 30
+ALL_WORLDS = (1 << MAX_WORLDS) - 1
+
+
+class _Unstable(Exception):
+    """MuJoCo reset the block's state: its worlds are flown again, alone."""
+
+
+def batchable(scenario: Scenario, controller) -> str | None:
+    """Why `scenario` cannot be a world of a block (None: it can)."""
+    f = scenario.faults
+    if is_user_controller(controller):
+        return "a user's controller runs per physics step in Python"
+    if f.position_noise > 0 or f.velocity_noise > 0 or f.measurement_delay > 0:
+        return "noisy or delayed sensing runs per physics step in Python"
+    return None
+
+
+def block_key(scenario: Scenario, controller: str) -> tuple:
+    """Scenarios with the same key can share a scene and a control loop."""
+    return (
+        str(vehicle_path(scenario.swarm.vehicle)),
+        scenario.agents,
+        scenario.physics.timestep,
+        scenario.planner.dt,
+        speed_bound(scenario),
+        controller,
+    )
+
+
+def fly_worlds(
+    scenarios: list[Scenario], controller: str = "lqr", *, threads: int | None = None
+) -> list[Result]:
+    """The physical runs of `scenarios`, in their order, as `simulate` returns
+    them: blocks of worlds where they can share a scene (`block_key`), each
+    alone otherwise. `threads`: blocks flown side by side (default: one per
+    core)."""
+    entry = get_model("physical")
+    prepared = [start_of(s, entry) for s in scenarios]
+    results: list[Result | None] = [None] * len(scenarios)
+    groups: dict[tuple, list[int]] = {}
+    for i, (scenario, *_rest) in enumerate(prepared):
+        if batchable(scenario, controller) is None:
+            groups.setdefault(block_key(scenario, controller), []).append(i)
+        else:
+            results[i] = simulate(scenario, "physical", controller=controller)
+    blocks = []
+    for members in groups.values():
+        # Even blocks: K worlds over ceil(K / MAX_WORLDS) scenes.
+        count = -(-len(members) // MAX_WORLDS)
+        blocks += [members[b::count] for b in range(count)]
+    threads = threads or min(len(blocks), len(os.sched_getaffinity(0)))
+
+    def fly_block(members: list[int]) -> list[tuple[int, Result]]:
+        try:
+            block = _Block([prepared[i] for i in members], controller)
+            return list(zip(members, block.fly(), strict=True))
+        except _Unstable:
+            return [
+                (i, simulate(prepared[i][0], "physical", controller=controller)) for i in members
+            ]
+
+    with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
+        for done in pool.map(fly_block, blocks):
+            for i, result in done:
+                results[i] = result
+    return results
+
+
+# ------------------------------------------------------------------ a block of worlds
+
+
+@dataclass
+class _World:
+    """One run of a block: the part of the scene that is its own (its vehicles
+    `agents`, a slice of the block's) and everything a run keeps."""
+
+    scenario: Scenario
+    radius: float
+    agents: slice
+    planner: object
+    watch: object
+    record: IterationRecord
+    contacts: ContactCounter
+    wind: Wind
+    recorded: list
+    status: dict
+    done: int = 0
+    healthy: bool = True
+    finished: bool = False
+    scores: tuple = (0.0, 0, 0)  # the tracking accumulators at its last iteration
+    metrics: dict | None = None  # the physical model's own, when it finished
+
+    def outcome(self) -> tuple:
+        """(trajectory, planner, status, contacts, extra), as PhysicalRun's."""
+        n, recorded = self.scenario.agents, self.recorded
+        trajectory = self.record.as_dict(self.planner.slots, self.done)
+        trajectory["state_time_s"] = np.array([t for _, t, _ in recorded], dtype=float)
+        trajectory["states"] = np.asarray([q for q, _, _ in recorded]).reshape(-1, n, 7)
+        errors = np.asarray([e for _, _, e in recorded]).reshape(-1, n, 3)
+        trajectory["tracking_error"] = np.linalg.norm(errors, axis=2)
+        return trajectory, self.planner, self.status, self.contacts.summary(), dict(self.metrics)
+
+
+class _Block:
+    """K worlds in one scene, flown iteration by iteration together."""
+
+    def __init__(self, prepared: list[tuple], controller: str):
+        import mujoco
+
+        from swarm_mj.sim.scene import build_swarm_scene
+
+        t_setup = time.perf_counter()
+        first = prepared[0][0]
+        self.controller = controller
+        n = first.agents
+        starts = np.concatenate([x0 for *_rest, x0 in prepared])
+        obstacles = [o for scenario, *_rest in prepared for o in scenario.all_obstacles]
+        path = vehicle_path(first.swarm.vehicle)
+        scene = build_swarm_scene(path, starts, tuple(obstacles), visual=False)
+        self.scene, self.model = scene, scene.model
+        dt = first.physics.timestep
+        self.model.opt.timestep = dt
+        self._separate(prepared)
+        self.data = mujoco.MjData(self.model)
+        self.dt, self.steps = dt, round(first.planner.dt / dt)
+        self.pos_idx = scene.qpos_adr[:, None] + np.arange(3)
+        self.vel_idx = scene.qvel_adr[:, None] + np.arange(3)
+        self.record_idx = np.c_[self.pos_idx, scene.qpos_adr[:, None] + np.arange(3, 7)]
+        mujoco.mj_forward(self.model, self.data)
+        vehicle = mujoco.MjModel.from_xml_path(str(path))
+        vehicle.opt.timestep = dt
+        params = vehicle_params(vehicle)
+        design = _design(controller, vehicle, params)
+        check_timestep(first, controller, design, dt)
+        adr = np.column_stack([scene.qpos_adr, scene.qvel_adr, scene.body_ids])
+        self.loop = _new_loop(first, controller, design, params, starts, adr, dt)
+        self.warnings = self.data.warning.number
+        _bind(self.loop, self.data, self.warnings)
+        if not _bind_mujoco(self.loop, self.model, self.data, scene):
+            raise _Unstable  # no compiled MuJoCo step here: fly each alone
+        self.record_every = max(1, round(1.0 / (RECORD_HZ * dt)))
+        self.worlds = []
+        obstacle_start = 0
+        for w, (scenario, radius, streams, x0) in enumerate(prepared):
+            agents = slice(w * n, (w + 1) * n)
+            planner = new_planner(scenario, x0, streams, None)
+            count = len(scenario.all_obstacles)
+            own = replace(
+                scene,
+                geom_agent=np.where(
+                    (scene.geom_agent >= agents.start) & (scene.geom_agent < agents.stop),
+                    scene.geom_agent - agents.start,
+                    -1,
+                ),
+                obstacle_geoms=scene.obstacle_geoms[obstacle_start : obstacle_start + count],
+            )
+            obstacle_start += count
+            for d in scenario.faults.motor_degradation:
+                self.loop.efficiency[agents.start + d.agent, d.motor] = d.factor
+            self.worlds.append(
+                _World(
+                    scenario=scenario,
+                    radius=radius,
+                    agents=agents,
+                    planner=planner,
+                    watch=StallWatch.of(scenario, planner),
+                    record=IterationRecord(scenario.iterations, n, scenario.planner.dt, x0),
+                    contacts=ContactCounter(own, dt, self.steps),
+                    wind=Wind(scenario.faults.wind, n, dt, streams[STREAM_WIND]),
+                    recorded=[],
+                    status={"status": "ok"},
+                )
+            )
+        self.waypoints = starts.copy()
+        self.live = np.ones(len(starts), dtype=bool)
+        self.windy = any(not w.wind.calm for w in self.worlds)
+        self.setup_s = time.perf_counter() - t_setup
+
+    def _separate(self, prepared) -> None:
+        """Each world's own collision bit on its vehicles' and obstacles'
+        colliding geoms; every bit on the floor. A vehicle file with bits of
+        its own (to keep its parts apart) cannot be told apart so."""
+        m, scene = self.model, self.scene
+        n = prepared[0][0].agents
+        colliding = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
+        mine = colliding & (scene.geom_agent >= 0)
+        if (
+            not np.all(m.geom_contype[mine] == m.geom_conaffinity[mine])
+            or np.unique(m.geom_contype[mine]).size > 1
+        ):
+            raise _Unstable
+        bits = np.zeros(m.ngeom, dtype=np.int64)
+        bits[mine] = 1 << (scene.geom_agent[mine] // n)
+        k = 0
+        for w, (scenario, *_rest) in enumerate(prepared):
+            for _ in scenario.all_obstacles:
+                bits[scene.obstacle_geoms[k]] = 1 << w
+                k += 1
+        bits[scene.floor_geom] = ALL_WORLDS
+        keep = colliding & (bits != 0)
+        m.geom_contype[keep] = bits[keep]
+        m.geom_conaffinity[keep] = bits[keep]
+        # MuJoCo's broad phase filters by each body's bits too (the OR of its
+        # geoms', set when compiled): without them the worlds' contacts are lost.
+        for field in ("contype", "conaffinity"):
+            body = np.zeros(m.nbody, dtype=np.int64)
+            np.bitwise_or.at(body, m.geom_bodyid, getattr(m, f"geom_{field}").astype(np.int64))
+            getattr(m, f"body_{field}")[:] = body
+
+    # -------------------------------------------------------------- flying
+
+    def fly(self) -> list[Result]:
+        t_loop = time.perf_counter()
+        iterations = max(w.scenario.iterations for w in self.worlds)
+        for k in range(iterations):
+            self._plan(k)
+            self._fly_period(k)
+            if (
+                _diverged_agent(self.data, self.scene.qpos_adr, self.scene.qvel_adr, self.warnings)
+                is not None
+            ):
+                raise _Unstable
+            for w in self.worlds:
+                if not w.finished:
+                    self._reached(w, k)
+            if all(w.finished for w in self.worlds):
+                break
+        wall = (time.perf_counter() - t_loop) / len(self.worlds)
+        setup = self.setup_s / len(self.worlds)
+        return [finish(w, "physical", setup_s=setup, wall_s=wall) for w in self.worlds]
+
+    def _plan(self, k: int) -> None:
+        """Every running world's waypoints from its measured state, then the
+        first step's commands for all."""
+        for w in self.worlds:
+            if w.finished:
+                continue
+            a = w.agents
+            position, velocity = self.data.qpos[self.pos_idx[a]], self.data.qvel[self.vel_idx[a]]
+            planner = w.planner
+            try:
+                out = planner.advance(ask(planner, planner.observe(position, velocity)))
+            except UserCodeError as exc:  # a user's planner raised: the world ends there
+                w.status = exc.status(w.done)
+                self._end(w)
+                continue
+            w.record.step(k, out)
+            self.waypoints[a] = out.positions
+            self.live[a] = planner.active
+        self.loop.set_live(self.live)
+        self.loop.new_waypoint(self.waypoints)
+        _loop_step(self.loop, score=False, control=True, measured=False, check=False)
+
+    def _fly_period(self, k: int) -> None:
+        steps = self.steps
+        gusts = None
+        if self.windy:
+            gusts = np.zeros((steps, len(self.live), 3))
+            for w in self.worlds:
+                if not w.wind.calm:
+                    gusts[:, w.agents] = np.stack([w.wind.step().copy() for _ in range(steps)])
+        s = 0
+        while s < steps:
+            touching = any(w.contacts.previous for w in self.worlds)
+            check = any(w.healthy and not w.finished for w in self.worlds)
+            s, code, agent = _loop_fly(
+                self.loop, s, steps, k * steps, self.record_every,
+                touching=touching, check=check, wind=gusts,
+            )  # fmt: skip
+            if code == UNSTABLE:
+                raise _Unstable
+            self._after_step(k, k * steps + s + 1, code, agent)
+            s += 1
+
+    def _after_step(self, k: int, step: int, code: int, agent: int) -> None:
+        data, n = self.data, self.worlds[0].scenario.agents
+        if code != OK:
+            w = self.worlds[agent // n]
+            w.healthy = False
+            self.loop.state["watched"][w.agents] = 0.0  # as a run stops looking
+            w.status = {
+                "status": "flipped" if code == FLIPPED else "runaway",
+                "iteration": k,
+                "agent": agent % n,
+                "time_s": round(step * self.dt, 9),
+                "position": [float(v) for v in data.qpos[self.pos_idx[agent]]],
+            }
+        record = step % self.record_every == 0
+        for w in self.worlds:
+            if w.finished:
+                continue
+            if data.ncon or w.contacts.previous:
+                w.contacts.update(data, step, self.live[w.agents])
+            if record:
+                a = w.agents
+                w.recorded.append(
+                    (data.qpos[self.record_idx[a]], step * self.dt, self.loop.error[a].copy())
+                )
+
+    def _reached(self, w: _World, k: int) -> None:
+        w.record.reached(k, self.data.qpos[self.pos_idx[w.agents]], w.planner.active)
+        w.done = k + 1
+        w.scores = self._scores(w)
+        stalled = (
+            None
+            if w.watch is None
+            else w.watch.update(w.done, self.data.qpos[self.pos_idx[w.agents]])
+        )
+        if stalled is not None:
+            if w.status["status"] != "ok":
+                stalled["first_failure"] = w.status
+            w.status = stalled
+            self._end(w)
+        elif w.done >= w.scenario.iterations:
+            self._end(w)
+
+    def _scores(self, w: _World) -> tuple:
+        st = self.loop.state[w.agents]
+        return (
+            float(st["score_sq_err"].sum()),
+            int(st["score_samples"].sum()),
+            int(st["score_far"].sum()),
+        )
+
+    def _end(self, w: _World) -> None:
+        """The world's run is over: its scores are kept, its vehicles hover
+        at their last waypoints (apart from the others') until the block ends."""
+        w.finished = True
+        w.metrics = physical_metrics(w.scores, self.controller, self.dt, self.data)
+        self.loop.state["watched"][w.agents] = 0.0
