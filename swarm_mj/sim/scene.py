@@ -11,7 +11,9 @@ per-rotor thrust, lag and yaw torque read from the vehicle's actuators.
 
 from __future__ import annotations
 
+import io
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -62,6 +64,7 @@ def build_swarm_scene(
     obstacles: tuple[Obstacle, ...] = (),
     *,
     visual: bool = True,
+    copy_vehicles: bool = True,
 ) -> SwarmScene:
     """Compose N vehicles at `positions` (N, 3) m with the obstacles.
 
@@ -69,7 +72,9 @@ def build_swarm_scene(
     collision (contype = conaffinity = 0), with each body's inertia as the
     full model compiles it, so the physics is the same (to rounding) at less
     cost per step: about a third at N = 256 for the Crazyflie's seven
-    visual geoms. Renderers want the default.
+    visual geoms. Renderers want the default. `copy_vehicles=False` composes
+    every vehicle with dm_control, as the copies (`_copies`) are checked
+    against.
     """
     positions = np.asarray(positions, dtype=float)
     n = positions.shape[0]
@@ -85,7 +90,11 @@ def build_swarm_scene(
     arena.option.integrator = template.option.integrator
     _add_environment(arena, positions, obstacles)
 
-    for i in range(n):
+    # Without visuals, one vehicle is composed and its elements copied for the
+    # others (`_copies`): the same MJCF as composing each, at a fraction of
+    # dm_control's cost per vehicle (37 ms; 4.7 s for 128 vehicles).
+    composed = 1 if copy_vehicles and not visual and n > 1 else n
+    for i in range(composed):
         v = mjcf.from_path(str(vehicle))
         v.model = f"uav{i}"
         for element in v.find_all("actuator") + v.find_all("key") + v.find_all("sensor"):
@@ -122,6 +131,8 @@ def build_swarm_scene(
     # updates in place, which compiled code can watch (`swarm_mj.sim.kernels.fly`).
     arena.sensor.add("contact", name="contacts", data="found")
     xml = arena.to_xml_string()
+    if composed < n:
+        xml = _copies(xml, positions)
     model = mujoco.MjModel.from_xml_string(xml, assets=arena.get_assets())
     frames = [model.body(f"uav{i}/").id for i in range(n)]
     # The vehicle's root body, or the frame it was fused into.
@@ -145,6 +156,57 @@ def build_swarm_scene(
         contact_count=int(model.sensor_adr[model.sensor("contacts").id]),
         xml=xml,
     )
+
+
+def _copies(xml: str, positions: np.ndarray) -> str:
+    """The MJCF of a scene composed with its first vehicle only (`uav0/`),
+    with that vehicle's elements copied for the others, as dm_control writes
+    them: every run of lines that names `uav0/` (a default class, assets, the
+    vehicle's body, its contact pairs) is followed by its copies under
+    `uav1/`, `uav2/`, ..., each body at its position. tests/test_scene.py
+    holds it equal, line for line, to composing every vehicle."""
+    lines = xml.splitlines()
+    out: list[str] = []
+    i = 0
+    while i < len(lines):
+        if '"uav0/' not in lines[i]:
+            out.append(lines[i])
+            i += 1
+            continue
+        end = i
+        while end < len(lines) and '"uav0/' in lines[end]:
+            end = _element_end(lines, end)  # a run of uav0's elements, whole
+        chunk = lines[i:end]
+        out += chunk
+        for k in range(1, len(positions)):
+            copy = [line.replace('"uav0/', f'"uav{k}/') for line in chunk]
+            out += [_placed(line, positions[k]) for line in copy]
+        i = end
+    return "\n".join(out) + "\n"
+
+
+def _element_end(lines: list[str], start: int) -> int:
+    """The index after the element that opens at `lines[start]` closes."""
+    line = lines[start]
+    if line.rstrip().endswith("/>") or "</" in line:
+        return start + 1
+    indent = len(line) - len(line.lstrip())
+    tag = line.strip()[1:].split()[0].rstrip(">")
+    for j in range(start + 1, len(lines)):
+        if lines[j].startswith(" " * indent + f"</{tag}>"):
+            return j + 1
+    raise ValueError(f"unclosed <{tag}> in the composed MJCF")
+
+
+def _placed(line: str, position: np.ndarray) -> str:
+    """A vehicle's attachment frame (`<body pos=... name="uavK/">`) at
+    `position`, written as dm_control writes numbers."""
+    stripped = line.lstrip()
+    if not (stripped.startswith("<body ") and re.search(r'name="uav\d+/"', stripped)):
+        return line
+    out = io.BytesIO()
+    np.savetxt(out, np.asarray(position, float), fmt="%.17g", newline=" ")
+    return re.sub(r'pos="[^"]*"', f'pos="{out.getvalue().decode()[:-1]}"', line, count=1)
 
 
 def _physics_only(vehicle, compiled: mujoco.MjModel) -> bool:

@@ -1,0 +1,43 @@
+"""The scene's composition: the vehicles copied from the first one
+(`scene._copies`) are the MJCF of composing each with dm_control, line for
+line, on our vehicles, issue 15's third-party file and generated ones."""
+
+import numpy as np
+import pytest
+
+from models.generate import THIRD_PARTY, random_spec, write_vehicle
+from swarm_mj.common.paths import vehicle_path
+from swarm_mj.scenario import load_scenario
+from swarm_mj.sim.scene import build_swarm_scene
+
+VEHICLES = ["crazyflie", "research_quad", "third-party", "generated-3", "generated-11"]
+
+
+def _path(vehicle, tmp_path):
+    if vehicle == "third-party":
+        return write_vehicle(THIRD_PARTY, tmp_path)
+    if vehicle.startswith("generated-"):
+        return write_vehicle(random_spec(int(vehicle.split("-")[1])), tmp_path)
+    return vehicle_path(vehicle)
+
+
+@pytest.mark.parametrize("vehicle", VEHICLES)
+def test_copied_vehicles_are_the_vehicles_composed_one_by_one(vehicle, tmp_path):
+    path = _path(vehicle, tmp_path)
+    rng = np.random.default_rng(5)
+    start = np.column_stack([rng.uniform(-4, 4, (6, 2)), rng.uniform(0.5, 3, 6)])
+    obstacles = load_scenario("corridor").all_obstacles
+    fast = build_swarm_scene(path, start, obstacles, visual=False)
+    each = build_swarm_scene(path, start, obstacles, visual=False, copy_vehicles=False)
+    assert fast.xml == each.xml
+    for name in ("body_ids", "qpos_adr", "qvel_adr", "geom_agent", "obstacle_geoms"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(each, name), err_msg=name)
+
+
+def test_one_vehicle_is_composed_as_before():
+    path = vehicle_path("crazyflie")
+    one = np.array([[0.0, 0.0, 1.0]])
+    assert (
+        build_swarm_scene(path, one, visual=False).xml
+        == build_swarm_scene(path, one, visual=False, copy_vehicles=False).xml
+    )
