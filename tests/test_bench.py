@@ -131,3 +131,12 @@ def test_bench_env_rows_time_the_env_against_the_loop_it_wraps(capsys):
     assert main([*args, "--env", "--env-agents", "4", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert {(r["agents"], r["model"]) for r in out["env"]} == {(4, "ideal"), (4, "physical")}
+
+
+def test_bench_worlds_row_times_blocks_against_one_at_a_time(capsys):
+    row = bench.worlds_row(3, agents=2, seconds=0.5, repeats=1)
+    assert row.worlds == 3 and row.agents == 2 and row.seconds == 0.5
+    assert row.speedup == row.worlds_vehicle_s_per_s / row.alone_vehicle_s_per_s > 0
+    args = ["bench", "--agents", "4", "--seconds", "0.2", "--repeats", "1", "--planner-agents", "4"]
+    assert main([*args, "--worlds", "2", "--world-agents", "2", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["worlds"]["worlds"] == 2

@@ -112,6 +112,34 @@ def test_physical_rows_match_individual_runs(ray_local, tmp_path):
 
 
 @RAY
+def test_physical_runs_fly_as_blocks_of_worlds_with_the_rows_of_runs_alone(ray_local, tmp_path):
+    """Eight seeds of two cells on two CPUs: blocks of two worlds, each block
+    one task (sweeps.blocks_of); every row is its run's alone."""
+    sets = ["iterations=20"]
+    grid = ["swarm.comm_range=6,8"]
+    done = sweeps.sweep(
+        "formation-square", seeds="0:4", grid=grid, model="physical", overrides=sets,
+        out=tmp_path / "b", progress=False,
+    )  # fmt: skip
+    assert len(done.rows) == 8
+    for row in done.rows:
+        cell = [f"swarm.comm_range={row['swarm.comm_range']}"]
+        same(row, expected_row("formation-square", row["seed"], sets + cell, "physical"))
+        assert row["status"] == "ok" and row["node"]
+
+
+def test_physical_sweeps_go_in_blocks_of_one_cell_and_the_rest_alone():
+    runs = [sweeps.Run(cell, seed) for cell in (0, 1) for seed in range(10)]
+    blocks = sweeps.blocks_of(runs, "physical", cpus=2)
+    assert [len(b) for b in blocks] == [5, 5, 5, 5]  # two tasks per CPU
+    assert all(len({r.cell for r in b}) == 1 for b in blocks)
+    assert [r for b in blocks for r in b] == runs  # every run once, in order
+    assert sweeps.blocks_of(runs, "ideal", cpus=2) == [[r] for r in runs]
+    many = [sweeps.Run(0, seed) for seed in range(200)]
+    assert max(len(b) for b in sweeps.blocks_of(many, "physical", cpus=2)) == 30  # MAX_WORLDS
+
+
+@RAY
 def test_a_run_that_fails_is_a_row_and_the_sweep_goes_on(ray_local, tmp_path):
     # Four agents 0.5 m apart do not fit in a 0.2 m box: the start fails in the
     # worker (the box itself is valid, so the sweep starts).

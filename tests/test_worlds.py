@@ -28,8 +28,7 @@ def _same(batch, scenarios, controller="lqr", *, exact=True):
                 np.testing.assert_allclose(a, e, rtol=0, atol=1e-9, err_msg=key)
         for key in alone.metrics.keys() - TIMINGS:
             a, e = b.metrics[key], alone.metrics[key]
-            if key == "tracking_rmse" or (not exact and isinstance(e, float)):
-                # tracking: summed vehicle by vehicle, not step by step
+            if not exact and isinstance(e, float):
                 assert a == pytest.approx(e, rel=1e-9, abs=1e-12), key
             elif not exact and key in ("collisions", "formation_error", "position"):
                 assert str(a) == str(e) or np.allclose(_numbers(a), _numbers(e), atol=1e-9), key

@@ -8,7 +8,7 @@
                  [--set KEY=VALUE ...] [--out DIR] [--video]
     swarm-mj render RUN_DIR [--out FILE.mp4] [video options]
     swarm-mj bench [--agents 4,16,64,256] [--seconds S] [--repeats R] [--against crazyflow]
-                   [--env] [--json]
+                   [--env] [--worlds K] [--json]
     swarm-mj sweep SCENARIO --seeds 0:100 [--grid KEY=V1,V2,... ...] [--set KEY=VALUE ...]
                  [--model ideal|physical] [--controller lqr|pid|se3] [--out DIR]
                  [--address auto|HOST:PORT] [--workers N] [--force]
@@ -195,6 +195,15 @@ def build_parser() -> argparse.ArgumentParser:
         type=agent_counts,
         default=[4, 16],
         help="swarm sizes for --env (default: 4,16)",
+    )
+    bench.add_argument(
+        "--worlds",
+        type=bounded(int, 1, 1000),
+        default=None,
+        help="also time K worlds of --world-agents vehicles, one at a time and in blocks",
+    )
+    bench.add_argument(
+        "--world-agents", type=bounded(int, 1, 256), default=4, help="vehicles per world (4)"
     )
     bench.add_argument("--json", action="store_true", help="print the numbers as JSON")
 
@@ -533,6 +542,12 @@ def _bench(args) -> int:
             args.env_agents, seconds=max(args.seconds, 5.0), repeats=args.repeats,
             controller=args.controller,
         )  # fmt: skip
+    worlds = None
+    if args.worlds:
+        print(f"bench: {args.worlds} worlds ...", file=sys.stderr, flush=True)
+        worlds = bench.worlds_row(
+            args.worlds, args.world_agents, max(args.seconds, 5.0), args.repeats, args.controller
+        )
     if args.json:
         out = {
             "machine": info,
@@ -543,6 +558,7 @@ def _bench(args) -> int:
             "rows": [r.to_json() for r in rows],
             "planner_ms_per_iteration": planner,
             "env": [r.to_json() for r in env_rows],
+            "worlds": None if worlds is None else worlds.to_json(),
         }
         print(json.dumps(out, indent=1))
         return 0
@@ -555,6 +571,9 @@ def _bench(args) -> int:
     if env_rows:
         print()
         print(bench.env_table(env_rows))
+    if worlds is not None:
+        print()
+        print(bench.worlds_table(worlds))
     return 0
 
 

@@ -54,11 +54,14 @@ _compiled, _inlined = decorators(__file__, depends=(rotors.__file__,))
 _released = numba.njit(error_model="numpy", cache=True, nogil=True)
 
 # The loop's own per-vehicle fields: the position error after the last step;
-# the vehicle's own share of the run's scores (a world of many in one scene
-# is scored on its vehicles: swarm_mj/sim/worlds.py); 1.0 while its failures
-# are looked for (a world whose vehicle failed stops looking, as a run does).
+# the scores of the vehicle's world (swarm_mj/sim/worlds.py: many in one
+# scene), added up on the world's first vehicle (`score_into`, its index) in
+# the order the run's own scores are, so that they are the same to the bit;
+# 1.0 while its failures are looked for (a world whose vehicle failed stops
+# looking, as a run does).
 LOOP_STATE = [
     ("error", "f8", 3),
+    ("score_into", "i8"),
     ("score_sq_err", "f8"),
     ("score_far", "f8"),
     ("score_samples", "f8"),
@@ -167,12 +170,13 @@ def _step(b, score, control, use_measured, check, controller, work, rot):
                 err_sq += e * e
             if s.live > 0.0:
                 sc.sq_err += err_sq
-                s.score_sq_err += err_sq
+                world = st[s.score_into]
+                world.score_sq_err += err_sq
                 if err_sq > c.far_sq:
                     sc.far += 1.0
-                    s.score_far += 1.0
+                    world.score_far += 1.0
                 sc.samples += 1.0
-                s.score_samples += 1.0
+                world.score_samples += 1.0
                 if check and s.watched > 0.0:
                     if flipped < 0 and z_up(qpos[pa + 3 : pa + 7]) < 0.0:
                         flipped = i

@@ -238,6 +238,8 @@ class _Block:
                     status={"status": "ok"},
                 )
             )
+        # Each world's scores on its first vehicle.
+        self.loop.state["score_into"] = np.arange(len(starts)) // n * n
         self.waypoints = starts.copy()
         self.live = np.ones(len(starts), dtype=bool)
         self.windy = any(not w.wind.calm for w in self.worlds)
@@ -382,12 +384,9 @@ class _Block:
             self._end(w)
 
     def _scores(self, w: _World) -> tuple:
-        st = self.loop.state[w.agents]
-        return (
-            float(st["score_sq_err"].sum()),
-            int(st["score_samples"].sum()),
-            int(st["score_far"].sum()),
-        )
+        """The world's tracking scores, kept on its first vehicle (kernels.LOOP_STATE)."""
+        first = self.loop.state[w.agents.start]
+        return float(first["score_sq_err"]), int(first["score_samples"]), int(first["score_far"])
 
     def _end(self, w: _World) -> None:
         """The world's run is over: its scores are kept, its vehicles hover

@@ -333,6 +333,71 @@ def env_table(rows: list[EnvRow]) -> str:
     return "\n".join(lines)
 
 
+@dataclass(frozen=True)
+class WorldsRow:
+    """K worlds of `agents` vehicles (formation-square from seeds 0..K-1,
+    `seconds` each) flown one at a time with `simulate` and together in
+    blocks (swarm_mj/sim/worlds.py), set-up included: vehicle-seconds
+    simulated per wall second of each."""
+
+    worlds: int
+    agents: int
+    seconds: float
+    alone_vehicle_s_per_s: float
+    worlds_vehicle_s_per_s: float
+
+    @property
+    def speedup(self) -> float:
+        return self.worlds_vehicle_s_per_s / self.alone_vehicle_s_per_s
+
+    def to_json(self) -> dict:
+        return {**asdict(self), "speedup": self.speedup}
+
+
+def worlds_row(
+    worlds: int, agents: int = 4, seconds: float = 5.0, repeats: int = 3, controller="lqr"
+):
+    """The `WorldsRow` (medians of `repeats`, the two timed in turn)."""
+    from swarm_mj.sim.simulate import simulate
+    from swarm_mj.sim.worlds import fly_worlds
+
+    base = load_scenario(
+        "formation-square", {"iterations": max(1, round(seconds / 0.1)), "swarm.agents": agents}
+    )
+    scenarios = [base.replace(seed=s) for s in range(worlds)]
+    fly_worlds(scenarios[:2], controller)  # warm-up: compiled code loaded
+    simulate(scenarios[0], "physical", controller=controller)
+    alone, together = [], []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for scenario in scenarios:
+            simulate(scenario, "physical", controller=controller)
+        alone.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        fly_worlds(scenarios, controller)
+        together.append(time.perf_counter() - start)
+    vehicle_s = worlds * agents * base.iterations * base.planner.dt
+    return WorldsRow(
+        worlds=worlds,
+        agents=agents,
+        seconds=base.iterations * base.planner.dt,
+        alone_vehicle_s_per_s=vehicle_s / statistics.median(alone),
+        worlds_vehicle_s_per_s=vehicle_s / statistics.median(together),
+    )
+
+
+def worlds_table(row: WorldsRow) -> str:
+    return "\n".join(
+        [
+            "| worlds x vehicles | s each | one at a time, vehicle-s/s | in blocks, vehicle-s/s "
+            "| speed-up |",
+            "|---|---|---|---|---|",
+            f"| {row.worlds} x {row.agents} | {row.seconds:g} | {row.alone_vehicle_s_per_s:,.0f} "
+            f"| {row.worlds_vehicle_s_per_s:,.0f} | {row.speedup:.2f} |",
+        ]
+    )
+
+
 def run(
     agents: list[int],
     seconds: float = 1.0,

@@ -10,7 +10,9 @@
 
 A sweep runs the product of the grid's values (each a dotted scenario key, as
 `--set` takes) and the seeds; each run is one Ray task that calls `simulate`
-and returns one row of scalar metrics. The sweep's folder holds
+and returns one row of scalar metrics, but physical runs, which go in blocks of
+one cell's seeds, each block one task flying its runs as worlds of one scene
+(swarm_mj/sim/worlds.py; the same rows, in about a third of the time). The sweep's folder holds
 
     sweep.json    the specification: the scenario file's table, overrides, model,
                   controller, versions, the last invocation's grid, seeds and cells,
@@ -456,6 +458,42 @@ def _remote_run(scenario: Scenario, seed: int, model: str, controller: str) -> d
     return row
 
 
+def run_block(scenario: Scenario, seeds: list[int], controller: str) -> list[dict[str, Any]]:
+    """A cell's physical runs for `seeds` as worlds of one scene
+    (swarm_mj/sim/worlds.py): the rows `run_one` gives, one per seed. Should
+    the block fail as a whole, each run is flown alone, its error its own row."""
+    from swarm_mj.sim.simulate import with_seed
+    from swarm_mj.sim.worlds import fly_worlds
+
+    try:
+        results = fly_worlds([with_seed(scenario, s) for s in seeds], controller, threads=1)
+    except Exception:  # noqa: BLE001 - each run alone says which failed and why
+        return [run_one(scenario, s, "physical", controller) for s in seeds]
+    return [row_from_metrics(r.metrics) for r in results]
+
+
+def _remote_block(scenario: Scenario, seeds: list[int], controller: str) -> list[dict[str, Any]]:
+    import ray
+
+    node = ray.get_runtime_context().get_node_id()[:12]
+    return [{**row, "node": node} for row in run_block(scenario, seeds, controller)]
+
+
+def blocks_of(todo: list[Run], model: str, cpus: int) -> list[list[Run]]:
+    """The tasks of a sweep: physical runs of one cell in blocks of worlds
+    (at most MAX_WORLDS; small enough that every CPU gets two), every other
+    run alone."""
+    from swarm_mj.sim.worlds import MAX_WORLDS
+
+    if model != "physical":
+        return [[run] for run in todo]
+    cells: dict[int, list[Run]] = {}
+    for run in todo:
+        cells.setdefault(run.cell, []).append(run)
+    size = max(1, min(MAX_WORLDS, -(-len(todo) // (2 * max(1, cpus)))))
+    return [runs[i : i + size] for runs in cells.values() for i in range(0, len(runs), size)]
+
+
 def one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
@@ -822,17 +860,23 @@ def _execute(
     instance gets two runs per CPU in flight, so that none waits for the
     driver; on a cluster `workers`, when given, is the most in flight."""
     task = ray.remote(num_cpus=1, scheduling_strategy="SPREAD")(_remote_run)
+    block_task = ray.remote(num_cpus=1, scheduling_strategy="SPREAD")(_remote_block)
     scenarios = [ray.put(s) for s in spec.scenarios]
     window = workers if address is not None and workers else 2 * cpus
-    pending: dict[Any, Run] = {}
-    queue = iter(todo)
+    pending: dict[Any, list[Run]] = {}
+    queue = iter(blocks_of(todo, spec.model, cpus))
     bar = Progress(len(todo), f"sweep {spec.name} ({spec.model})") if progress else None
     before = len(table.rows)
 
     def submit() -> None:
-        for run in itertools.islice(queue, window - len(pending)):
-            ref = task.remote(scenarios[run.cell], run.seed, spec.model, spec.controller)
-            pending[ref] = run
+        for block in itertools.islice(queue, window - len(pending)):
+            first = block[0]
+            if len(block) == 1:
+                ref = task.remote(scenarios[first.cell], first.seed, spec.model, spec.controller)
+            else:
+                seeds = [run.seed for run in block]
+                ref = block_task.remote(scenarios[first.cell], seeds, spec.controller)
+            pending[ref] = block
 
     try:
         with _stop_signals() as stop:
@@ -847,8 +891,13 @@ def _execute(
 
 
 def _wait_and_write(ray, pending: dict, submit, table: Table, spec: Sweep, bar, stop) -> None:
-    for done, (run, row) in enumerate(ray_rows(ray, pending, submit, stop), 1):
-        table.append(spec.key(run), row)
+    done = 0
+    for block, rows in ray_rows(ray, pending, submit, stop):
+        # A task's rows: one per run, or one row (an error, a lost worker) for all.
+        rows = rows if isinstance(rows, list) else [rows] * len(block)
+        for run, row in zip(block, rows, strict=True):
+            table.append(spec.key(run), row)
+            done += 1
         if bar is not None:
             bar.update(done)
 
