@@ -114,8 +114,8 @@ def test_a_diverging_run_stops_and_says_so(monkeypatch, path):
     else:  # whole periods compiled, MuJoCo's step included
         real_fly = FlightLoop.fly
 
-        def broken_fly(self, first, steps, step0, *args):
-            out = real_fly(self, first, steps, step0, *args)
+        def broken_fly(self, first, steps, step0, *args, **kwargs):
+            out = real_fly(self, first, steps, step0, *args, **kwargs)
             if step0 + out[0] + 1 >= 300:
                 self.thrust[:] = np.nan
             return out

@@ -123,8 +123,8 @@ def test_an_interrupt_between_physics_steps_keeps_the_completed_iterations(monke
     else:  # whole periods compiled: the signal lands when the period hands back
         real_fly = kernels.FlightLoop.fly
 
-        def fly(self, first, steps, step0, *args):
-            out = real_fly(self, first, steps, step0, *args)
+        def fly(self, first, steps, step0, *args, **kwargs):
+            out = real_fly(self, first, steps, step0, *args, **kwargs)
             if step0 + out[0] + 1 >= at:
                 raise KeyboardInterrupt
             return out
@@ -145,8 +145,11 @@ def test_an_interrupt_between_physics_steps_keeps_the_completed_iterations(monke
 def test_an_interrupt_while_a_sample_is_recorded_keeps_every_sample_whole(monkeypatch):
     # Ctrl-C is raised between any two bytecodes: here after the sample's
     # position and time are read, while its tracking error is (CI met it so).
+    # Samples are taken in Python on the per-step path (MuJoCo stepped from
+    # Python, as here); the compiled loop takes its own inside one call.
     from swarm_mj.sim import kernels
 
+    monkeypatch.setattr(kernels, "mj_step_address", lambda: None)
     calls = {"n": 0}
     error = kernels.FlightLoop.error
 

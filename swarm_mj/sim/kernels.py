@@ -273,19 +273,22 @@ def _call_mj_step(typingctx, function, model, data):
 
 
 @_released
-def fly(b, m, wind, first, steps, step0, record_every, touching, check, controller):
+def fly(b, m, wind, first, steps, step0, record_every, touching, check, controller, record):
     """Physics steps `first`, first + 1, ... of a planner period of `steps`, each
     `mj_step` (through its C address, with the model's and data's: `m`) then
     `step`'s scoring and the next step's commands (none after the last), all
     here, on the bound arrays `b`.
 
-    Stops after the step that needs the caller: MuJoCo flagged a bad state, a
-    vehicle failed (when `check`), a contact exists now or did at the last step
-    (`touching`; `m.contacts` is the scene's contact-count sensor), a record is
-    due (every `record_every`-th step of the run, `step0` + s + 1 the step's
-    number) or the period ends. `wind` (steps, N, 3): forces added to the
-    rotor wrench of `m.bodies` before each step (empty: calm). Returns (s,
-    code, agent): the last step taken and `step`'s code for it.
+    Every `record_every`-th step of the run (`step0` + s + 1 the step's
+    number) the vehicles' poses, tracking errors and the time go into
+    `record` (poses (S, N, 7), errors (S, N, 3), times (S,), count (1,):
+    record.StateRecord's arrays). Stops after the step that needs the
+    caller: MuJoCo flagged a bad state (not recorded), a vehicle failed
+    (when `check`), a contact exists now or did at the last step
+    (`touching`; `m.contacts` is the scene's contact-count sensor), or the
+    period ends. `wind` (steps, N, 3): forces added to the rotor wrench of
+    `m.bodies` before each step (empty: calm). Returns (s, code, agent): the
+    last step taken and `step`'s code for it.
     """
     work = np.empty((WORK_ROWS, WORK_COLUMNS))
     rot = np.empty((3, 3))
@@ -298,9 +301,31 @@ def fly(b, m, wind, first, steps, step0, record_every, touching, check, controll
                     xfrc[bodies[i], a] += wind[s, i, a]
         _call_mj_step(m.mj_step, m.model, m.data)
         code, agent = _step(b, True, s < last, False, check, controller, work, rot)
-        if code != OK or contacts[0] > 0 or touching or (step0 + s + 1) % record_every == 0:
+        if code == UNSTABLE:
+            return s, code, agent
+        number = step0 + s + 1
+        if number % record_every == 0:
+            _record(b, record, number * b.constants[0].dt)
+        if code != OK or contacts[0] > 0 or touching:
             return s, code, agent
     return last, OK, -1
+
+
+@_inlined
+def _record(b, record, time):
+    """One sample of every vehicle's pose and tracking error, at `time` (s)."""
+    poses, errors, times, count = record
+    k = count[0]
+    if k >= times.shape[0]:
+        return  # full (cannot happen: sized for the run)
+    qpos, adr, st = b.qpos, b.adr, b.state
+    for i in range(st.shape[0]):
+        for a in range(7):
+            poses[k, i, a] = qpos[adr[i, 0] + a]
+        for a in range(3):
+            errors[k, i, a] = st[i].error[a]
+    times[k] = time
+    count[0] = k + 1
 
 
 @functools.cache
@@ -465,7 +490,8 @@ class FlightLoop:
             return False
         self._mujoco = Mujoco(contacts, np.ascontiguousarray(bodies, dtype=np.int64), address, m, d)
         self._calm = np.zeros((0, len(bodies), 3))
-        self.fly(0, 0, 0, 1, False, False)  # compile or load it now, in the set-up
+        nothing = (np.zeros((0, len(bodies), 7)), np.zeros((0, len(bodies), 3)), np.zeros(0))
+        self.fly(0, 0, 0, 1, False, False, record=(*nothing, np.zeros(1, np.int64)))  # compile now
         return True
 
     def fly(
@@ -477,11 +503,14 @@ class FlightLoop:
         touching: bool,
         check: bool,
         wind: np.ndarray | None = None,
+        *,
+        record: tuple,
     ) -> tuple[int, int, int]:
         """The compiled `fly` on the bound arrays (see there); `wind` (steps, N, 3)
-        or None."""
+        or None; `record`: (poses, errors, times, count), the arrays of a
+        `record.StateRecord`."""
         forces = self._calm if wind is None else wind
         return fly(
             self._bound, self._mujoco, forces, first, steps, step0, record_every, touching,
-            check, self.controller,
+            check, self.controller, record,
         )  # fmt: skip

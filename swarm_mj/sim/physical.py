@@ -31,7 +31,7 @@ from swarm_mj.sim.contacts import ContactCounter
 from swarm_mj.sim.faults import Sensor, Wind
 from swarm_mj.sim.kernels import FLIPPED, OK, UNSTABLE, FlightLoop
 from swarm_mj.sim.planners import new_planner
-from swarm_mj.sim.record import IterationRecord
+from swarm_mj.sim.record import IterationRecord, StateRecord
 from swarm_mj.sim.stall import StallWatch
 from swarm_mj.sim.streams import STREAM_NOISE, STREAM_WIND
 from swarm_mj.sim.user_controller import UserControl, UserController, is_user_controller
@@ -165,9 +165,13 @@ def _loop_step(loop: FlightLoop, *, score: bool, control: bool, measured: bool, 
     return loop.step(score=score, control=control, measured=measured, check=check)
 
 
-def _loop_fly(loop: FlightLoop, first, steps, step0, record_every, *, touching, check, wind):
-    """Compiled physics steps from `first` (see kernels.fly): (step, failure code, agent)."""
-    return loop.fly(first, steps, step0, record_every, touching, check, wind)
+def _loop_fly(
+    loop: FlightLoop, first, steps, step0, record_every, *, touching, check, wind, states
+):
+    """Compiled physics steps from `first` (see kernels.fly), sampling the
+    state into `states` (a StateRecord): (step, failure code, agent)."""
+    record = (states.poses, states.errors, states.times, states.count)
+    return loop.fly(first, steps, step0, record_every, touching, check, wind, record=record)
 
 
 # ------------------------------------------------------------------ the flight
@@ -200,9 +204,8 @@ class PhysicalRun:
         self.watch = StallWatch.of(scenario, self.planner)
         self.record_every = max(1, round(1.0 / (RECORD_HZ * self.dt)))
         self.record = IterationRecord(scenario.iterations, n, scenario.planner.dt, self.position)
-        # (qpos, time, tracking error) at RECORD_HZ, one tuple per sample: one
-        # append, so that Ctrl-C cannot land between the parts of a sample.
-        self.recorded: list[tuple] = []
+        # The state at RECORD_HZ (written by the compiled loop, or here).
+        self.states = StateRecord(scenario.iterations * self.steps // self.record_every + 1, n)
         self.contacts = ContactCounter(self.scene, self.dt, self.steps)
         self.status: dict = {"status": "ok"}
         self.done = 0
@@ -398,8 +401,9 @@ class PhysicalRun:
                 touching=self.contacts.previous,
                 check=self.healthy,
                 wind=gusts,
+                states=self.states,
             )
-            if self._after_step(k, k * steps + s + 1, code, agent):
+            if self._after_step(k, k * steps + s + 1, code, agent, sampled=True):
                 break
             s += 1
 
@@ -432,9 +436,10 @@ class PhysicalRun:
             if self._after_step(k, k * self.steps + s + 1, code, agent):
                 break
 
-    def _after_step(self, k: int, step: int, code: int, agent: int) -> bool:
+    def _after_step(self, k: int, step: int, code: int, agent: int, sampled=False) -> bool:
         """The Python side of physics step `step`: a failure, contacts, the
-        record. True: MuJoCo reset a bad state; stop before recording it."""
+        record (unless the compiled loop `sampled` it). True: MuJoCo reset a
+        bad state; stop before recording it."""
         self.physics_step = step
         if code == UNSTABLE:
             return True
@@ -450,10 +455,8 @@ class PhysicalRun:
             }
         if data.ncon or self.contacts.previous:
             self.contacts.update(data, step, self.live)
-        if step % self.record_every == 0:
-            self.recorded.append(
-                (data.qpos[self.record_idx], step * self.dt, self.loop.error.copy())
-            )
+        if not sampled and step % self.record_every == 0:
+            self.states.add(data.qpos[self.record_idx], step * self.dt, self.loop.error)
         return False
 
     def _diverged(self, k: int) -> bool:
@@ -501,21 +504,17 @@ class PhysicalRun:
             self.status = error.status(done)
         if failure["status"] != "ok":
             self.status["first_failure"] = failure
-        end = done * self.scenario.planner.dt + 1e-9
-        self.recorded = [sample for sample in self.recorded if sample[1] <= end]
+        self.states.until(done * self.scenario.planner.dt + 1e-9)
 
     # -------------------------------------------------------------- results
 
     def outcome(self) -> tuple:
         """(trajectory, planner, status, contacts, extra metrics)."""
-        n, done, recorded = self.n, self.done, self.recorded
-        trajectory = self.record.as_dict(self.planner.slots, done)
-        trajectory["state_time_s"] = np.array([t for _, t, _ in recorded], dtype=float)
-        states = np.asarray([q for q, _, _ in recorded])
-        trajectory["states"] = states.reshape(-1, n, 7)  # x y z qw qx qy qz, RECORD_HZ
-        errors = np.asarray([e for _, _, e in recorded]).reshape(-1, n, 3)  # normed below
-        trajectory["tracking_error"] = np.linalg.norm(errors, axis=2)  # m, from the reference
-        return trajectory, self.planner, self.status, self.contacts.summary(), self._extra()
+        trajectory = self.record.as_dict(self.planner.slots, self.done)
+        return (
+            state_arrays(trajectory, self.states.arrays()), self.planner, self.status,
+            self.contacts.summary(), self._extra(),
+        )  # fmt: skip
 
     def _extra(self) -> dict:
         """The physical model's own metrics."""
@@ -524,6 +523,16 @@ class PhysicalRun:
             extra["measurement_delay_steps"] = self.delay
             extra["measurement_delay_s"] = self.delay * self.dt  # as applied, in whole steps
         return extra
+
+
+def state_arrays(trajectory: dict, sampled: tuple) -> dict:
+    """The trajectory with the state record's arrays: `sampled` is
+    StateRecord.arrays()' (times, poses, errors)."""
+    times, poses, errors = sampled
+    trajectory["state_time_s"] = times
+    trajectory["states"] = poses  # x y z qw qx qy qz, RECORD_HZ
+    trajectory["tracking_error"] = np.linalg.norm(errors, axis=2)  # m, from the reference
+    return trajectory
 
 
 def physical_metrics(accumulators: tuple, controller: str, dt: float, data) -> dict:

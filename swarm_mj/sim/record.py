@@ -87,3 +87,35 @@ class IterationRecord:
             "delivered_links": np.concatenate(pairs) if pairs else np.zeros((0, 2), np.int32),
             "slots": slots,
         }
+
+
+class StateRecord:
+    """The physical model's full state at RECORD_HZ, for videos: each
+    sample's poses (S, N, 7: x y z qw qx qy qz), tracking errors (S, N, 3)
+    and time (S,), and the number written (`count`, an array: the compiled
+    loop writes samples itself, kernels.fly)."""
+
+    def __init__(self, samples: int, agents: int):
+        self.poses = np.zeros((samples, agents, 7))
+        self.errors = np.zeros((samples, agents, 3))
+        self.times = np.zeros(samples)
+        self.count = np.zeros(1, dtype=np.int64)
+
+    def add(self, poses: np.ndarray, time: float, errors: np.ndarray) -> None:
+        """One sample, written by Python (the per-step path)."""
+        i = int(self.count[0])
+        self.poses[i], self.times[i], self.errors[i] = poses, time, errors
+        self.count[0] = i + 1  # last: Ctrl-C cannot leave half a sample counted
+
+    def until(self, end: float) -> None:
+        """Forget the samples after time `end` (s): an interrupted run's."""
+        self.count[0] = int(np.searchsorted(self.times[: int(self.count[0])], end, side="right"))
+
+    def arrays(self, agents: slice | None = None, end: float | None = None) -> tuple:
+        """(times, poses, errors) of the samples written (up to time `end`), of
+        the vehicles `agents` (default all)."""
+        n = int(self.count[0])
+        if end is not None:
+            n = int(np.searchsorted(self.times[:n], end, side="right"))
+        a = slice(None) if agents is None else agents
+        return self.times[:n].copy(), self.poses[:n, a].copy(), self.errors[:n, a].copy()

@@ -54,9 +54,10 @@ from swarm_mj.sim.physical import (
     _new_loop,
     check_timestep,
     physical_metrics,
+    state_arrays,
 )
 from swarm_mj.sim.planners import ask, new_planner
-from swarm_mj.sim.record import IterationRecord
+from swarm_mj.sim.record import IterationRecord, StateRecord
 from swarm_mj.sim.simulate import Result, finish, simulate, start_of
 from swarm_mj.sim.stall import StallWatch
 from swarm_mj.sim.streams import STREAM_WIND
@@ -149,7 +150,6 @@ class _World:
     record: IterationRecord
     contacts: ContactCounter
     wind: Wind
-    recorded: list
     status: dict
     done: int = 0
     healthy: bool = True
@@ -157,15 +157,18 @@ class _World:
     scores: tuple = (0.0, 0, 0)  # the tracking accumulators at its last iteration
     metrics: dict | None = None  # the physical model's own, when it finished
 
+    states: StateRecord | None = None  # the block's, all worlds' vehicles
+
     def outcome(self) -> tuple:
-        """(trajectory, planner, status, contacts, extra), as PhysicalRun's."""
-        n, recorded = self.scenario.agents, self.recorded
+        """(trajectory, planner, status, contacts, extra), as PhysicalRun's:
+        the block's state samples of its vehicles, up to its last iteration."""
         trajectory = self.record.as_dict(self.planner.slots, self.done)
-        trajectory["state_time_s"] = np.array([t for _, t, _ in recorded], dtype=float)
-        trajectory["states"] = np.asarray([q for q, _, _ in recorded]).reshape(-1, n, 7)
-        errors = np.asarray([e for _, _, e in recorded]).reshape(-1, n, 3)
-        trajectory["tracking_error"] = np.linalg.norm(errors, axis=2)
-        return trajectory, self.planner, self.status, self.contacts.summary(), dict(self.metrics)
+        end = self.done * self.scenario.planner.dt + 1e-9
+        sampled = self.states.arrays(self.agents, end)
+        return (
+            state_arrays(trajectory, sampled), self.planner, self.status,
+            self.contacts.summary(), dict(self.metrics),
+        )  # fmt: skip
 
 
 class _Block:
@@ -192,7 +195,6 @@ class _Block:
         self.dt, self.steps = dt, round(first.planner.dt / dt)
         self.pos_idx = scene.qpos_adr[:, None] + np.arange(3)
         self.vel_idx = scene.qvel_adr[:, None] + np.arange(3)
-        self.record_idx = np.c_[self.pos_idx, scene.qpos_adr[:, None] + np.arange(3, 7)]
         mujoco.mj_forward(self.model, self.data)
         vehicle = mujoco.MjModel.from_xml_path(str(path))
         vehicle.opt.timestep = dt
@@ -234,7 +236,6 @@ class _Block:
                     record=IterationRecord(scenario.iterations, n, scenario.planner.dt, x0),
                     contacts=ContactCounter(own, dt, self.steps),
                     wind=Wind(scenario.faults.wind, n, dt, streams[STREAM_WIND]),
-                    recorded=[],
                     status={"status": "ok"},
                 )
             )
@@ -243,6 +244,10 @@ class _Block:
         self.waypoints = starts.copy()
         self.live = np.ones(len(starts), dtype=bool)
         self.windy = any(not w.wind.calm for w in self.worlds)
+        iterations = max(w.scenario.iterations for w in self.worlds)
+        self.states = StateRecord(iterations * self.steps // self.record_every + 1, len(starts))
+        for w in self.worlds:
+            w.states = self.states
         self.setup_s = time.perf_counter() - t_setup
 
     def _separate(self, prepared) -> None:
@@ -334,7 +339,7 @@ class _Block:
             check = any(w.healthy and not w.finished for w in self.worlds)
             s, code, agent = _loop_fly(
                 self.loop, s, steps, k * steps, self.record_every,
-                touching=touching, check=check, wind=gusts,
+                touching=touching, check=check, wind=gusts, states=self.states,
             )  # fmt: skip
             if code == UNSTABLE:
                 raise _Unstable
@@ -354,17 +359,9 @@ class _Block:
                 "time_s": round(step * self.dt, 9),
                 "position": [float(v) for v in data.qpos[self.pos_idx[agent]]],
             }
-        record = step % self.record_every == 0
-        for w in self.worlds:
-            if w.finished:
-                continue
-            if data.ncon or w.contacts.previous:
+        for w in self.worlds:  # the compiled loop has sampled the state
+            if not w.finished and (data.ncon or w.contacts.previous):
                 w.contacts.update(data, step, self.live[w.agents])
-            if record:
-                a = w.agents
-                w.recorded.append(
-                    (data.qpos[self.record_idx[a]], step * self.dt, self.loop.error[a].copy())
-                )
 
     def _reached(self, w: _World, k: int) -> None:
         w.record.reached(k, self.data.qpos[self.pos_idx[w.agents]], w.planner.active)
