@@ -124,3 +124,27 @@ def test_what_a_world_cannot_fly_is_flown_alone():
     plain = load_scenario("formation-square", {"iterations": 20})
     assert batchable(plain, "lqr") is None
     _same(fly_worlds([noisy, plain]), [noisy, plain])
+
+
+def test_a_users_planner_that_raises_ends_its_world_as_it_ends_its_run(tmp_path, monkeypatch):
+    (tmp_path / "failing.py").write_text(
+        "import numpy as np\n"
+        "class Failing:\n"
+        "    def __init__(self, scenario, x0, rng, **params):\n"
+        "        self.k = 0\n"
+        "    def step(self, obs):\n"
+        "        self.k += 1\n"
+        "        if self.k > 12:\n"
+        "            raise RuntimeError('out of ideas')\n"
+        "        return obs.positions\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    failing = load_scenario(
+        "formation-square", {"iterations": 30, "planner.method": "failing:Failing"}
+    )
+    calm = load_scenario("formation-square", {"iterations": 30})
+    batch = fly_worlds([calm, failing])
+    m = batch[1].metrics
+    assert m["status"] == "error" and m["iterations_completed"] == 12
+    assert "out of ideas" in m["error"] and batch[0].metrics["status"] == "ok"
+    _same(batch, [calm, failing])

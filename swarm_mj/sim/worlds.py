@@ -315,7 +315,9 @@ class _Block:
             try:
                 out = planner.advance(ask(planner, planner.observe(position, velocity)))
             except UserCodeError as exc:  # a user's planner raised: the world ends there
-                w.status = exc.status(w.done)
+                failure, w.status = w.status, exc.status(w.done)
+                if failure["status"] != "ok":  # as a run keeps what went wrong before
+                    w.status["first_failure"] = failure
                 self._end(w)
                 continue
             w.record.step(k, out)
