@@ -21,11 +21,11 @@ from swarm_mj.planning.interface import Observation, SwarmPlanner
 from swarm_mj.planning.obstacles import nearest_points
 from swarm_mj.planning.planner import obstacle_set, speed_bound
 from swarm_mj.planning.repulsion import clip_norm
-from swarm_mj.scenario import Scenario, ScenarioError, load_scenario
+from swarm_mj.scenario import Scenario, ScenarioError
 from swarm_mj.sim import metrics as m
 from swarm_mj.sim.models import model as get_model
 from swarm_mj.sim.physical import DEFAULT_MAX_SPEED
-from swarm_mj.sim.simulate import Result, finish, open_run, with_planner, with_seed
+from swarm_mj.sim.simulate import Result, finish, loaded, open_run, with_planner, with_seed
 
 ACTIONS = ("displacement", "velocity", "discrete")
 TERMINATE = ("agent", "all")
@@ -119,12 +119,7 @@ def env_scenario(scenario, *, seed=None, overrides=None) -> Scenario:
     `Scenario`), with `seed`, with the policy as its method, and a speed bound
     (DEFAULT_MAX_SPEED where it sets none, in both models: the action space is
     the same in both)."""
-    if not isinstance(scenario, Scenario):
-        scenario = load_scenario(scenario, overrides)
-    elif overrides:
-        raise ValueError("overrides apply when loading: pass a name or path, or use load_scenario")
-    if seed is not None:
-        scenario = with_seed(scenario, seed)
+    scenario = loaded(scenario, overrides, seed)
     if speed_bound(scenario) is None:
         scenario = scenario.replace(planner=replace(scenario.planner, max_speed=DEFAULT_MAX_SPEED))
     return with_planner(scenario, Policy)

@@ -147,12 +147,7 @@ def simulate(
     over if it is used twice); the scenario then names it `module:ClassName`.
     """
     t_setup = time.perf_counter()
-    if not isinstance(scenario, Scenario):
-        scenario = load_scenario(scenario, overrides)
-    elif overrides:
-        raise ValueError("overrides apply when loading: pass a name or path, or use load_scenario")
-    if seed is not None:
-        scenario = with_seed(scenario, seed)
+    scenario = loaded(scenario, overrides, seed)
     if planner is not None:
         scenario = with_planner(scenario, planner)
     entry = get_model(model)
@@ -174,6 +169,16 @@ def simulate(
             bar.close()
     wall_s = time.perf_counter() - t_loop
     return finish(run, model, setup_s=setup_s, wall_s=wall_s)
+
+
+def loaded(scenario: Scenario | str | Path, overrides=None, seed: int | None = None) -> Scenario:
+    """A `Scenario`, a built-in name or a TOML path as a `Scenario`, with the
+    `overrides` (dotted keys, when loading by name or path) and `seed`."""
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario, overrides)
+    elif overrides:
+        raise ValueError("overrides apply when loading: pass a name or path, or use load_scenario")
+    return scenario if seed is None else with_seed(scenario, seed)
 
 
 def open_run(scenario: Scenario, entry, controller: Any = "lqr", planner=None):
