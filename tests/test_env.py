@@ -3,8 +3,6 @@ checkers, a policy that calls the built-in consensus method reproducing
 `simulate`, and the observations, rewards, terminations and bounds of
 docs/rl.md."""
 
-from dataclasses import replace
-
 import gymnasium
 import numpy as np
 import pytest
@@ -13,10 +11,9 @@ from pettingzoo.test.seed_test import parallel_seed_test
 
 import swarm_mj
 from swarm_mj.env import ENV_ID, MOVES, REWARD_WEIGHTS, parallel_env
-from swarm_mj.planning.methods import METHODS
+from swarm_mj.env.task import builtin_policy
 from swarm_mj.scenario import ScenarioError
 from swarm_mj.sim.metrics import agent_formation_errors
-from swarm_mj.sim.models import model as get_model
 
 SCENARIOS = ["formation-square", "tracking-sinusoidal", "corridor"]
 SHORT = {"iterations": 25}
@@ -77,10 +74,7 @@ def _consensus_through_env(env, model):
     `simulate` flies that method."""
     env.reset()
     task = env.task
-    flown = task.scenario.replace(planner=replace(task.scenario.planner, method="consensus"))
-    method = METHODS["consensus"](
-        get_model(model).prepare(flown), task.start.copy(), np.random.default_rng(0)
-    )
+    method, flown = builtin_policy(task, "consensus")
     while env.agents:
         obs = task.planner_obs
         move = method.step(obs) - obs.positions
@@ -320,7 +314,7 @@ def test_the_rewards_are_their_components_in_closed_form():
     i = infos["uav_1"]
     assert i["progress"] == pytest.approx(1.0, rel=1e-9)
     assert i["effort"] == pytest.approx(-1.0, rel=1e-9)
-    x = task.true_positions()
+    x = task.run.position
     share = agent_formation_errors(x, task.run.planner.desired, task.run.planner.active)[1]
     assert i["formation"] == pytest.approx(-share, rel=1e-12)
     w = dict(REWARD_WEIGHTS)

@@ -7,10 +7,7 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from swarm_mj.env import spaces as sp
-from swarm_mj.env.task import EnvOptions, SwarmTask, env_scenario
-from swarm_mj.outputs.render import VideoOptions
-
-RENDER_SIZE = (640, 480)  # rgb_array frames: small, for notebooks and RL loggers
+from swarm_mj.env.task import RENDER_MODES, EnvOptions, SwarmTask, check_render_mode, env_scenario
 
 
 class SwarmParallelEnv(ParallelEnv):
@@ -22,7 +19,11 @@ class SwarmParallelEnv(ParallelEnv):
     as `simulate` does.
     """
 
-    metadata = {"name": "swarm_mj_v0", "render_modes": ["rgb_array"], "is_parallelizable": True}
+    metadata = {
+        "name": "swarm_mj_v0",
+        "render_modes": list(RENDER_MODES),
+        "is_parallelizable": True,
+    }
 
     def __init__(
         self,
@@ -34,9 +35,7 @@ class SwarmParallelEnv(ParallelEnv):
         render_mode: str | None = None,
         **options,
     ):
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode: {render_mode!r} is not None or 'rgb_array'")
-        self.render_mode = render_mode
+        self.render_mode = check_render_mode(render_mode)
         self.task = SwarmTask(
             env_scenario(scenario, seed=seed, overrides=overrides), model, EnvOptions(**options)
         )
@@ -59,12 +58,12 @@ class SwarmParallelEnv(ParallelEnv):
     @property
     def scenario(self):
         """The scenario as the episode flies it."""
-        return getattr(self.task, "scenario", self.task.base)
+        return self.task.scenario
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         obs, _ = self.task.reset(seed)
         self.agents = list(self.possible_agents)
-        return self._per_agent(obs), {a: {} for a in self.agents}
+        return {a: obs[i] for i, a in enumerate(self.agents)}, {a: {} for a in self.agents}
 
     def step(self, actions: dict):
         task, agents = self.task, self.agents
@@ -81,28 +80,22 @@ class SwarmParallelEnv(ParallelEnv):
         # Python numbers, each array converted once (infos compare and print plainly).
         columns = {k: v.tolist() for k, v in info.items()}
         rewards, ends = reward.tolist(), ended.tolist()
-        index = [self._index[a] for a in agents]
+        rows = [(a, self._index[a]) for a in agents]
         out = (
-            {a: obs[i] for a, i in zip(agents, index, strict=True)},
-            {a: rewards[i] for a, i in zip(agents, index, strict=True)},
-            {a: ends[i] for a, i in zip(agents, index, strict=True)},
+            {a: obs[i] for a, i in rows},
+            {a: rewards[i] for a, i in rows},
+            {a: ends[i] for a, i in rows},
             dict.fromkeys(agents, bool(truncated)),
-            {a: {k: c[i] for k, c in columns.items()} for a, i in zip(agents, index, strict=True)},
+            {a: {k: c[i] for k, c in columns.items()} for a, i in rows},
         )
         self.agents = [a for a in agents if task.live[self._index[a]]]
         return out
-
-    def _per_agent(self, obs: np.ndarray) -> dict:
-        return {a: obs[self._index[a]] for a in self.agents}
 
     def state(self) -> np.ndarray:
         return self.task.state()
 
     def render(self):
-        if self.render_mode is None:
-            return None
-        width, height = RENDER_SIZE
-        return self.task.frame(VideoOptions(width=width, height=height, camera="chase"))
+        return self.task.render(self.render_mode)
 
     def close(self) -> None:
         self.task.close()

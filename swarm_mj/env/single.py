@@ -8,9 +8,7 @@ import numpy as np
 from gymnasium import spaces
 
 from swarm_mj.env import spaces as sp
-from swarm_mj.env.parallel import RENDER_SIZE
-from swarm_mj.env.task import EnvOptions, SwarmTask, env_scenario
-from swarm_mj.outputs.render import VideoOptions
+from swarm_mj.env.task import RENDER_MODES, EnvOptions, SwarmTask, check_render_mode, env_scenario
 
 
 class SwarmEnv(gym.Env):
@@ -23,7 +21,7 @@ class SwarmEnv(gym.Env):
     `info` holds each reward component summed over the agents.
     """
 
-    metadata = {"render_modes": ["rgb_array"]}
+    metadata = {"render_modes": list(RENDER_MODES)}
 
     def __init__(
         self,
@@ -36,9 +34,7 @@ class SwarmEnv(gym.Env):
         terminate: str = "all",
         **options,
     ):
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode: {render_mode!r} is not None or 'rgb_array'")
-        self.render_mode = render_mode
+        self.render_mode = check_render_mode(render_mode)
         scenario = env_scenario(scenario, seed=seed, overrides=overrides)
         self.task = SwarmTask(scenario, model, EnvOptions(terminate=terminate, **options))
         n = self.task.n
@@ -72,10 +68,7 @@ class SwarmEnv(gym.Env):
         return obs.ravel(), float(reward.sum()), terminated, bool(truncated), info
 
     def render(self):
-        if self.render_mode is None:
-            return None
-        width, height = RENDER_SIZE
-        return self.task.frame(VideoOptions(width=width, height=height, camera="chase"))
+        return self.task.render(self.render_mode)
 
     def close(self) -> None:
         self.task.close()

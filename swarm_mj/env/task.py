@@ -18,6 +18,7 @@ import numpy as np
 
 from swarm_mj.env.kernels import NEIGHBOUR, OWN, distance_terms, local_view, shaping_terms
 from swarm_mj.planning.interface import Observation, SwarmPlanner
+from swarm_mj.planning.methods import METHODS
 from swarm_mj.planning.obstacles import nearest_points
 from swarm_mj.planning.planner import obstacle_set, speed_bound
 from swarm_mj.planning.repulsion import clip_norm
@@ -37,6 +38,8 @@ REWARD_WEIGHTS = {
     "progress": 1.0,  # the approach to its place by the leader target, in max_step
     "effort": 0.01,  # minus the squared step taken, in units of max_step
 }
+RENDER_MODES = ("rgb_array",)
+RENDER_SIZE = (640, 480)  # rgb_array frames: small, for notebooks and RL loggers
 # The discrete moves: stay, then +-x, +-y, +-z by the speed bound's step.
 MOVES = np.vstack([np.zeros(3), np.repeat(np.eye(3), 2, axis=0) * np.tile([1.0, -1.0], 3)[:, None]])
 
@@ -114,6 +117,22 @@ class Policy(SwarmPlanner):
         raise RuntimeError("an environment's policy proposes the waypoints (SwarmTask.step)")
 
 
+def check_render_mode(mode: str | None) -> str | None:
+    if mode not in (None, *RENDER_MODES):
+        raise ValueError(f"render_mode: {mode!r} is not None or 'rgb_array'")
+    return mode
+
+
+def builtin_policy(task: SwarmTask, name: str = "consensus") -> tuple:
+    """(the built-in planning method `name`, the scenario `simulate` flies it
+    on) for a reset `task`: the method built as a run of that scenario builds
+    it (its flown step in the physical model), for a policy that calls it on
+    `task.planner_obs` (the consistency check of docs/rl.md, `bench --env`)."""
+    flown = task.scenario.replace(planner=replace(task.scenario.planner, method=name))
+    method = METHODS[name](task.entry.prepare(flown), task.start.copy(), np.random.default_rng(0))
+    return method, flown
+
+
 def env_scenario(scenario, *, seed=None, overrides=None) -> Scenario:
     """The scenario an environment runs: loaded (a name, a TOML path or a
     `Scenario`), with `seed`, with the policy as its method, and a speed bound
@@ -142,6 +161,7 @@ class SwarmTask:
         self.entry = get_model(model)
         self.model = model
         self.base = scenario  # a Scenario from env_scenario
+        self.scenario = scenario  # the episode's, as flown, from the first reset
         self.n = scenario.agents
         self.max_speed = speed_bound(scenario)
         self.dt = scenario.planner.dt
@@ -171,20 +191,18 @@ class SwarmTask:
             seed = int(self._seeds.integers(2**31))
         self._first = False
         scenario = self.base if seed is None else with_seed(self.base, seed)
-        self.scenario = scenario
         self.run = open_run(scenario, self.entry, self.options.controller, Policy)
         self.scenario = self.run.scenario  # as flown (the model's defaults)
         method = self.run.planner.method
         method.leader_tracks_path = self.options.leader_on_path
         if not self.options.stall:
             self.run.watch = None
-        self.start = self.true_positions().copy()
+        self.start = self.run.position.copy()
         self.live = np.ones(self.n, dtype=bool)
-        self.failures_seen = 0
         self.first_failure = None
         self.planner_obs = self.run.observe()
         self._place = self._places()
-        self._distance = _norms(self.true_positions() - self._place)
+        self._distance = _norms(self.run.position - self._place)
         return self._observations(), {}
 
     def step(self, actions) -> tuple:
@@ -196,9 +214,9 @@ class SwarmTask:
         obs, k = self.planner_obs, run.done
         step = self._displacement(actions)
         step[~self.live] = 0.0
-        before = self.true_positions().copy()
+        before = self.run.position.copy()
         stopped = run.advance(obs.positions + step)
-        x = self.true_positions().copy()
+        x = self.run.position.copy()
         live = self.live.copy()  # whose episode this step was
         # The distances, once for contacts and rewards: between agents, each
         # agent's to the nearest other live one, to the nearest obstacle surface.
@@ -228,27 +246,23 @@ class SwarmTask:
         info["collided"], info["flipped"] = touched, flipped
         return self._observations(), reward, ended, truncated, info
 
-    def true_positions(self) -> np.ndarray:
-        """(N, 3) m: where the vehicles are (not as measured)."""
-        run = self.run
-        return run.position if hasattr(run, "pos_idx") else run.positions
+    def render(self, mode: str | None) -> np.ndarray | None:
+        """The swarm now as an image (RENDER_SIZE, 3) uint8 for the render mode
+        "rgb_array", drawn by the video renderer (swarm_mj/outputs/render.py,
+        chase camera); None for no render mode."""
+        from swarm_mj.outputs.render import StillRenderer, VideoOptions
 
-    def frame(self, options) -> np.ndarray:
-        """The swarm now as an image (height, width, 3) uint8, drawn by the
-        video renderer (swarm_mj/outputs/render.py) with `options` (VideoOptions)."""
-        from swarm_mj.outputs.render import StillRenderer
-
+        if mode is None:
+            return None
         if self.run is None:
             raise RuntimeError("render before reset")
         if self._renderer is None:
+            width, height = RENDER_SIZE
+            options = VideoOptions(width=width, height=height, camera="chase")
             self._renderer = StillRenderer(self.scenario, self.start, options)
         run, obs = self.run, self.planner_obs
-        if hasattr(run, "record_idx"):  # the physical model: attitudes too
-            poses = run.data.qpos[run.record_idx]
-        else:
-            poses = np.column_stack([self.true_positions(), np.tile([1.0, 0, 0, 0], (self.n, 1))])
         return self._renderer.draw(
-            poses, run.planner.active, obs.links, obs.leader, obs.leader_target,
+            run.poses(), run.planner.active, obs.links, obs.leader, obs.leader_target,
             run.planner.single_file, obs.slots, run.done * self.dt, run.done,
         )  # fmt: skip
 
@@ -288,7 +302,7 @@ class SwarmTask:
         ground) that began this iteration: MuJoCo's contacts in the physical
         model, the vehicle spheres at x(k+1) in the ideal model (as the metrics
         count them)."""
-        contacts = getattr(self.run, "contacts", None)
+        contacts = self.run.contacts
         if contacts is not None:
             touched = contacts.touched.copy()
             contacts.touched[:] = False
@@ -383,15 +397,13 @@ class SwarmTask:
         obs, n = self.planner_obs, self.n
         lead = np.zeros(n)
         lead[obs.leader] = 1.0
-        run = self.run
-        v = run.velocity if hasattr(run, "vel_idx") else obs.velocities
-        parts = [self.true_positions().ravel(), np.asarray(v).ravel(), self.live, lead]
+        parts = [self.run.position.ravel(), self.run.velocity.ravel(), self.live, lead]
         return np.concatenate([*parts, obs.leader_target]).astype(np.float32)
 
     def _closing_observation(self) -> Observation:
         """The observation at the episode's end, made without opening an
         iteration: the last one's, at the positions reached."""
-        x = self.true_positions().copy()
+        x = self.run.position.copy()
         last = self.planner_obs
         velocities = (x - last.positions) / self.dt
         for a in (x, velocities):

@@ -39,15 +39,28 @@ class IdealRun:
         self.status: dict[str, Any] = {"status": "ok"}
         self.watch = StallWatch.of(scenario, self.planner)
         self.done = 0  # iterations completed
+        self.contacts = None  # counted from the trajectory, when scored
 
     @property
-    def positions(self) -> np.ndarray:
+    def position(self) -> np.ndarray:
         """(N, 3) m: where the agents are now, x(done)."""
         return self.record.positions[self.done]
 
+    @property
+    def velocity(self) -> np.ndarray:
+        """(N, 3) m/s: (x(done) - x(done - 1)) / dt; zero at the start."""
+        if self.done == 0:
+            return np.zeros_like(self.position)
+        return (self.position - self.record.positions[self.done - 1]) / self.record.dt
+
+    def poses(self) -> np.ndarray:
+        """(N, 7) x y z qw qx qy qz: the agents level, where they are."""
+        level = np.broadcast_to([1.0, 0.0, 0.0, 0.0], (self.position.shape[0], 4))
+        return np.concatenate([self.position, level], axis=1)
+
     def observe(self) -> Observation:
         """The planner's observation of this iteration, from the measured positions."""
-        measured, _ = self.sensor.read(self.positions)
+        measured, _ = self.sensor.read(self.position)
         return self.planner.observe(measured)
 
     def advance(self, proposed: np.ndarray) -> bool:

@@ -262,6 +262,10 @@ class PhysicalRun:
     def velocity(self) -> np.ndarray:
         return self.data.qvel[self.vel_idx]
 
+    def poses(self) -> np.ndarray:
+        """(N, 7) x y z qw qx qy qz of every vehicle now."""
+        return self.data.qpos[self.record_idx]
+
     def _build_loop(self) -> None:
         """The controller's design (or the user's controller) and the compiled
         flight loop, with weak motors."""

@@ -8,6 +8,11 @@ Each model (swarm_mj/sim/models.py) opens a run that follows one protocol:
     run.stop(error=None)         # Ctrl-C, or a user's code raised (UserCodeError)
     trajectory, planner, status, contacts, extra = run.outcome()
 
+and what a caller may read between iterations: `run.position`,
+`run.velocity` (N, 3), the true state, not as measured; `run.poses()` (N, 7)
+x y z qw qx qy qz; `run.contacts`, the physics' `ContactCounter` (None in
+the ideal model, whose collisions are counted from the trajectory).
+
 `run.planner` is the runner (planning/planner.py) that guards whatever is
 proposed: `fly` proposes the method's waypoints (`simulate`); an RL
 environment proposes its policy's (swarm_mj/env). Both are the same run.

@@ -243,30 +243,15 @@ def check_env_available() -> None:
             )
 
 
-def consensus_policy(env, model: str):
-    """(the consensus method, the scenario `simulate` flies it on) for a reset
-    `env`: the built-in method the env's policy calls, built as a run builds it."""
-    from dataclasses import replace
-
-    from swarm_mj.planning.methods import METHODS
-    from swarm_mj.sim.models import model as get_model
-
-    task = env.task
-    flown = task.scenario.replace(planner=replace(task.scenario.planner, method="consensus"))
-    method = METHODS["consensus"](
-        get_model(model).prepare(flown), task.start.copy(), np.random.default_rng(0)
-    )
-    return method, flown
-
-
 def env_steps_per_second(scenario: Scenario, model: str, controller: str = "lqr"):
     """(env steps per wall second, the loop's own iterations per wall second)
     of the consensus method flown through the env on `scenario`, one episode."""
     from swarm_mj.env import parallel_env
+    from swarm_mj.env.task import builtin_policy
 
     env = parallel_env(scenario, model, controller=controller)
     env.reset()
-    method, _ = consensus_policy(env, model)
+    method, _ = builtin_policy(env.task)
     names, task = env.possible_agents, env.task
     loop_s, env_s = [0.0], [0.0]  # the loop's own work; the env's calls and the method
 
