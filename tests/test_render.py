@@ -12,6 +12,7 @@ from cli_helper import cli as _cli
 
 import swarm_mj
 import swarm_mj.outputs.render as render
+from swarm_mj.common import machine
 from swarm_mj.outputs.render import (
     VideoOptions,
     _placed_shape,
@@ -293,7 +294,7 @@ def test_without_worker_processes_the_frames_are_drawn_here(monkeypatch, tmp_pat
 
 
 def test_worker_count():
-    cores = render._cores()
+    cores = machine.cores()
     assert render._worker_count(None, render.PARALLEL_MIN_FRAMES - 1) == 1  # a short video
     assert render._worker_count(None, 10_000) == cores
     assert render._worker_count(4, 3) == 3 and render._worker_count(1, 500) == 1

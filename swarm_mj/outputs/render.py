@@ -44,6 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
+from swarm_mj.common.machine import cores
 from swarm_mj.common.paths import vehicle_path
 from swarm_mj.planning.formations import desired_distances
 from swarm_mj.planning.topology import adjacency
@@ -212,7 +213,7 @@ def _worker_count(workers: int | None, frames: int) -> int:
     if workers is None:
         if frames < PARALLEL_MIN_FRAMES or multiprocessing.parent_process() is not None:
             return 1
-        workers = _cores()
+        workers = cores()
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers: expected a positive integer or None, got {workers!r}")
     return min(workers, frames)
@@ -222,13 +223,6 @@ def shared_memory_name() -> str:
     """A new name for a render's frame block in /dev/shm, led by the process id, so
     that whoever looks there can tell this process's blocks from any other's."""
     return f"{SHARED_MEMORY_PREFIX}{os.getpid()}_{secrets.token_hex(4)}"
-
-
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
 
 
 @dataclass
@@ -528,7 +522,7 @@ def _render_in_workers(plan: _Plan, writer, bar, workers: int) -> bool:
     except OSError as exc:
         return _unavailable(exc)
     # llvmpipe starts a rasterizer thread per core in each process: split the cores.
-    threads = os.environ.get("LP_NUM_THREADS") or str(max(1, _cores() // workers))
+    threads = os.environ.get("LP_NUM_THREADS") or str(max(1, cores() // workers))
     context = _context()
     procs, conns = [], []
     try:

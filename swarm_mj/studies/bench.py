@@ -17,7 +17,6 @@ Each is timed `repeats` times after a warm-up, and the median is reported.
 
 from __future__ import annotations
 
-import os
 import platform
 import statistics
 import time
@@ -25,6 +24,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from swarm_mj.common.machine import cores
 from swarm_mj.common.paths import vehicle_path
 from swarm_mj.scenario import Scenario, ScenarioError, load_scenario
 
@@ -445,9 +445,7 @@ def machine() -> dict[str, str | int]:
         pass
     return {
         "cpu": cpu,
-        "cores": len(os.sched_getaffinity(0))
-        if hasattr(os, "sched_getaffinity")
-        else os.cpu_count(),
+        "cores": cores(),
         "python": platform.python_version(),
         "numpy": np.__version__,
         "mujoco": mujoco.__version__,
