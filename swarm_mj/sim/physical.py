@@ -151,6 +151,30 @@ def _new_loop(
     )
 
 
+def _vehicle_model(scenario: Scenario):
+    """The vehicle file compiled at the run's physics step (whatever step the
+    file declares: issue 15), which the controllers are designed for."""
+    import mujoco
+
+    vehicle = mujoco.MjModel.from_xml_path(str(vehicle_path(scenario.swarm.vehicle)))
+    vehicle.opt.timestep = scenario.physics.timestep
+    return vehicle
+
+
+def _adr(scene) -> np.ndarray:
+    """(N, 3) each vehicle's qpos address, qvel address and root body id."""
+    return np.column_stack([scene.qpos_adr, scene.qvel_adr, scene.body_ids])
+
+
+def _builtin_loop(scenario: Scenario, controller: str, vehicle, scene, start, dt) -> FlightLoop:
+    """The built-in `controller` designed for `vehicle` (its step checked
+    against dt) and the compiled loop over the scene's vehicles from `start`."""
+    params = vehicle_params(vehicle)
+    design = _design(controller, vehicle, params)
+    check_timestep(scenario, controller, design, dt)
+    return _new_loop(scenario, controller, design, params, start, _adr(scene), dt)
+
+
 def _bind(loop: FlightLoop, data, warnings) -> None:
     loop.bind(data.qpos, data.qvel, data.xfrc_applied, warnings)
 
@@ -232,10 +256,8 @@ class PhysicalRun:
 
         scenario = self.scenario
         path = vehicle_path(scenario.swarm.vehicle)
-        self.vehicle = mujoco.MjModel.from_xml_path(str(path))
-        timestep = scenario.physics.timestep  # whatever the file declares (issue 15)
-        # The controllers are designed for the step they run at.
-        self.vehicle.opt.timestep = timestep
+        self.vehicle = _vehicle_model(scenario)
+        timestep = scenario.physics.timestep
         # visual=False: see its doc.
         self.scene = build_swarm_scene(path, x0, scenario.all_obstacles, visual=False)
         self.model = self.scene.model
@@ -269,17 +291,14 @@ class PhysicalRun:
     def _build_loop(self) -> None:
         """The controller's design (or the user's controller) and the compiled
         flight loop, with weak motors."""
-        params = vehicle_params(self.vehicle)
-        scene = self.scene
-        adr = np.column_stack([scene.qpos_adr, scene.qvel_adr, scene.body_ids])
+        scene, scenario, dt = self.scene, self.scenario, self.dt
         if self.user is None:
-            design = _design(self.controller, self.vehicle, params)
-            check_timestep(self.scenario, self.controller, design, self.dt)
-            self.loop = _new_loop(
-                self.scenario, self.controller, design, params, self.position, adr, self.dt
+            self.loop = _builtin_loop(
+                scenario, self.controller, self.vehicle, scene, self.position, dt
             )
         else:  # the loop without a law; the user's thrusts reach it each step
-            self.loop = _new_loop(self.scenario, None, None, params, self.position, adr, self.dt)
+            params = vehicle_params(self.vehicle)
+            self.loop = _new_loop(scenario, None, None, params, self.position, _adr(scene), dt)
             self.user_control = UserControl(
                 self.user,
                 params,
@@ -450,13 +469,7 @@ class PhysicalRun:
         data = self.data
         if code != OK:
             self.healthy = False
-            self.status = {
-                "status": "flipped" if code == FLIPPED else "runaway",
-                "iteration": k,
-                "agent": agent,
-                "time_s": round(step * self.dt, 9),
-                "position": [float(v) for v in data.qpos[self.pos_idx[agent]]],
-            }
+            self.status = failure(code, k, agent, step * self.dt, data.qpos[self.pos_idx[agent]])
         if data.ncon or self.contacts.previous:
             self.contacts.update(data, step, self.live)
         if not sampled and step % self.record_every == 0:
@@ -491,23 +504,18 @@ class PhysicalRun:
         stalled = None if self.watch is None else self.watch.update(self.done, self.position)
         if stalled is None:
             return False
-        if self.status["status"] != "ok":
-            stalled["first_failure"] = self.status
-        self.status = stalled
+        self.status = with_earlier(stalled, self.status)
         return True
 
     def _interrupted(self, error: UserCodeError | None = None) -> None:
         """Ctrl-C, or a user's code that raised (`error`): back to the last
         completed iteration's checkpoint."""
-        done, accumulators, checkpoint, failure = self.saved
+        done, accumulators, checkpoint, earlier = self.saved
         self.done = done
         self.loop.restore_accumulators(accumulators)
         self.contacts.restore(checkpoint)
-        self.status = {"status": "interrupted", "iterations_completed": done}
-        if error is not None:
-            self.status = error.status(done)
-        if failure["status"] != "ok":
-            self.status["first_failure"] = failure
+        status = {"status": "interrupted", "iterations_completed": done}
+        self.status = with_earlier(status if error is None else error.status(done), earlier)
         self.states.until(done * self.scenario.planner.dt + 1e-9)
 
     # -------------------------------------------------------------- results
@@ -527,6 +535,26 @@ class PhysicalRun:
             extra["measurement_delay_steps"] = self.delay
             extra["measurement_delay_s"] = self.delay * self.dt  # as applied, in whole steps
         return extra
+
+
+def failure(code: int, k: int, agent: int, time_s: float, position) -> dict:
+    """The status of a vehicle that flipped or ran away (`code`, kernels)
+    at iteration k, time `time_s` and `position` (3,) m."""
+    return {
+        "status": "flipped" if code == FLIPPED else "runaway",
+        "iteration": k,
+        "agent": agent,
+        "time_s": round(time_s, 9),
+        "position": [float(v) for v in position],
+    }
+
+
+def with_earlier(status: dict, earlier: dict) -> dict:
+    """`status`, of a run that stopped, keeping what had gone wrong before
+    (`earlier`, a run's status) as its `first_failure`."""
+    if earlier["status"] != "ok":
+        status["first_failure"] = earlier
+    return status
 
 
 def state_arrays(trajectory: dict, sampled: tuple) -> dict:

@@ -26,35 +26,34 @@ scene's state: every world of the block is flown again alone).
 
 from __future__ import annotations
 
-import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from controllers.vehicle import vehicle_params
 from swarm_mj.common.errors import UserCodeError
+from swarm_mj.common.machine import cores
 from swarm_mj.common.paths import vehicle_path
 from swarm_mj.planning.planner import speed_bound
 from swarm_mj.scenario import Scenario
 from swarm_mj.sim.contacts import ContactCounter
 from swarm_mj.sim.faults import Wind
-from swarm_mj.sim.kernels import FLIPPED, OK, UNSTABLE
+from swarm_mj.sim.kernels import OK, UNSTABLE
 from swarm_mj.sim.models import model as get_model
 from swarm_mj.sim.physical import (
-    FAR_FROM_REFERENCE,  # noqa: F401  (the scores' bound: the same as a run's)
     RECORD_HZ,
     _bind,
     _bind_mujoco,
-    _design,
+    _builtin_loop,
     _diverged_agent,
     _loop_fly,
     _loop_step,
-    _new_loop,
-    check_timestep,
+    _vehicle_model,
+    failure,
     physical_metrics,
     state_arrays,
+    with_earlier,
 )
 from swarm_mj.sim.planners import ask, new_planner
 from swarm_mj.sim.record import IterationRecord, StateRecord
@@ -69,8 +68,10 @@ MAX_WORLDS = 30
 ALL_WORLDS = (1 << MAX_WORLDS) - 1
 
 
-class _Unstable(Exception):
-    """MuJoCo reset the block's state: its worlds are flown again, alone."""
+class _Alone(Exception):
+    """The block cannot fly as one (MuJoCo reset its state, its vehicle file
+    has collision bits of its own, no compiled MuJoCo step): its worlds are
+    flown alone."""
 
 
 def batchable(scenario: Scenario, controller) -> str | None:
@@ -116,13 +117,13 @@ def fly_worlds(
         # Even blocks: K worlds over ceil(K / MAX_WORLDS) scenes.
         count = -(-len(members) // MAX_WORLDS)
         blocks += [members[b::count] for b in range(count)]
-    threads = threads or min(len(blocks), len(os.sched_getaffinity(0)))
+    threads = threads or min(len(blocks), cores())
 
     def fly_block(members: list[int]) -> list[tuple[int, Result]]:
         try:
             block = _Block([prepared[i] for i in members], controller)
             return list(zip(members, block.fly(), strict=True))
-        except _Unstable:
+        except _Alone:
             return [
                 (i, simulate(prepared[i][0], "physical", controller=controller)) for i in members
             ]
@@ -196,17 +197,11 @@ class _Block:
         self.pos_idx = scene.qpos_adr[:, None] + np.arange(3)
         self.vel_idx = scene.qvel_adr[:, None] + np.arange(3)
         mujoco.mj_forward(self.model, self.data)
-        vehicle = mujoco.MjModel.from_xml_path(str(path))
-        vehicle.opt.timestep = dt
-        params = vehicle_params(vehicle)
-        design = _design(controller, vehicle, params)
-        check_timestep(first, controller, design, dt)
-        adr = np.column_stack([scene.qpos_adr, scene.qvel_adr, scene.body_ids])
-        self.loop = _new_loop(first, controller, design, params, starts, adr, dt)
+        self.loop = _builtin_loop(first, controller, _vehicle_model(first), scene, starts, dt)
         self.warnings = self.data.warning.number
         _bind(self.loop, self.data, self.warnings)
         if not _bind_mujoco(self.loop, self.model, self.data, scene):
-            raise _Unstable  # no compiled MuJoCo step here: fly each alone
+            raise _Alone  # no compiled MuJoCo step here: fly each alone
         self.record_every = max(1, round(1.0 / (RECORD_HZ * dt)))
         self.worlds = []
         obstacle_start = 0
@@ -262,7 +257,7 @@ class _Block:
             not np.all(m.geom_contype[mine] == m.geom_conaffinity[mine])
             or np.unique(m.geom_contype[mine]).size > 1
         ):
-            raise _Unstable
+            raise _Alone
         bits = np.zeros(m.ngeom, dtype=np.int64)
         bits[mine] = 1 << (scene.geom_agent[mine] // n)
         k = 0
@@ -293,7 +288,7 @@ class _Block:
                 _diverged_agent(self.data, self.scene.qpos_adr, self.scene.qvel_adr, self.warnings)
                 is not None
             ):
-                raise _Unstable
+                raise _Alone
             for w in self.worlds:
                 if not w.finished:
                     self._reached(w, k)
@@ -315,9 +310,7 @@ class _Block:
             try:
                 out = planner.advance(ask(planner, planner.observe(position, velocity)))
             except UserCodeError as exc:  # a user's planner raised: the world ends there
-                failure, w.status = w.status, exc.status(w.done)
-                if failure["status"] != "ok":  # as a run keeps what went wrong before
-                    w.status["first_failure"] = failure
+                w.status = with_earlier(exc.status(w.done), w.status)
                 self._end(w)
                 continue
             w.record.step(k, out)
@@ -344,7 +337,7 @@ class _Block:
                 touching=touching, check=check, wind=gusts, states=self.states,
             )  # fmt: skip
             if code == UNSTABLE:
-                raise _Unstable
+                raise _Alone
             self._after_step(k, k * steps + s + 1, code, agent)
             s += 1
 
@@ -354,30 +347,20 @@ class _Block:
             w = self.worlds[agent // n]
             w.healthy = False
             self.loop.state["watched"][w.agents] = 0.0  # as a run stops looking
-            w.status = {
-                "status": "flipped" if code == FLIPPED else "runaway",
-                "iteration": k,
-                "agent": agent % n,
-                "time_s": round(step * self.dt, 9),
-                "position": [float(v) for v in data.qpos[self.pos_idx[agent]]],
-            }
+            position = data.qpos[self.pos_idx[agent]]
+            w.status = failure(code, k, agent % n, step * self.dt, position)
         for w in self.worlds:  # the compiled loop has sampled the state
             if not w.finished and (data.ncon or w.contacts.previous):
                 w.contacts.update(data, step, self.live[w.agents])
 
     def _reached(self, w: _World, k: int) -> None:
-        w.record.reached(k, self.data.qpos[self.pos_idx[w.agents]], w.planner.active)
+        position = self.data.qpos[self.pos_idx[w.agents]]
+        w.record.reached(k, position, w.planner.active)
         w.done = k + 1
         w.scores = self._scores(w)
-        stalled = (
-            None
-            if w.watch is None
-            else w.watch.update(w.done, self.data.qpos[self.pos_idx[w.agents]])
-        )
+        stalled = None if w.watch is None else w.watch.update(w.done, position)
         if stalled is not None:
-            if w.status["status"] != "ok":
-                stalled["first_failure"] = w.status
-            w.status = stalled
+            w.status = with_earlier(stalled, w.status)
             self._end(w)
         elif w.done >= w.scenario.iterations:
             self._end(w)
