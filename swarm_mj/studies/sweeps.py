@@ -450,14 +450,6 @@ def run_one(scenario: Scenario, seed: int, model: str, controller: str) -> dict[
     return row_from_metrics(result.metrics)
 
 
-def _remote_run(scenario: Scenario, seed: int, model: str, controller: str) -> dict[str, Any]:
-    import ray
-
-    row = run_one(scenario, seed, model, controller)
-    row["node"] = ray.get_runtime_context().get_node_id()[:12]
-    return row
-
-
 def run_block(scenario: Scenario, seeds: list[int], controller: str) -> list[dict[str, Any]]:
     """A cell's physical runs for `seeds` as worlds of one scene
     (swarm_mj/sim/worlds.py): the rows `run_one` gives, one per seed. Should
@@ -472,11 +464,18 @@ def run_block(scenario: Scenario, seeds: list[int], controller: str) -> list[dic
     return [row_from_metrics(r.metrics) for r in results]
 
 
-def _remote_block(scenario: Scenario, seeds: list[int], controller: str) -> list[dict[str, Any]]:
+def _remote_runs(
+    scenario: Scenario, seeds: list[int], model: str, controller: str
+) -> list[dict[str, Any]]:
+    """One task's rows: a block of physical runs (`run_block`), or one run."""
     import ray
 
+    if len(seeds) > 1:
+        rows = run_block(scenario, seeds, controller)
+    else:
+        rows = [run_one(scenario, seeds[0], model, controller)]
     node = ray.get_runtime_context().get_node_id()[:12]
-    return [{**row, "node": node} for row in run_block(scenario, seeds, controller)]
+    return [{**row, "node": node} for row in rows]
 
 
 def blocks_of(todo: list[Run], model: str, cpus: int) -> list[list[Run]]:
@@ -859,8 +858,7 @@ def _execute(
     """Submit the runs as tasks and append each row as it arrives. A local
     instance gets two runs per CPU in flight, so that none waits for the
     driver; on a cluster `workers`, when given, is the most in flight."""
-    task = ray.remote(num_cpus=1, scheduling_strategy="SPREAD")(_remote_run)
-    block_task = ray.remote(num_cpus=1, scheduling_strategy="SPREAD")(_remote_block)
+    task = ray.remote(num_cpus=1, scheduling_strategy="SPREAD")(_remote_runs)
     scenarios = [ray.put(s) for s in spec.scenarios]
     window = workers if address is not None and workers else 2 * cpus
     pending: dict[Any, list[Run]] = {}
@@ -870,12 +868,8 @@ def _execute(
 
     def submit() -> None:
         for block in itertools.islice(queue, window - len(pending)):
-            first = block[0]
-            if len(block) == 1:
-                ref = task.remote(scenarios[first.cell], first.seed, spec.model, spec.controller)
-            else:
-                seeds = [run.seed for run in block]
-                ref = block_task.remote(scenarios[first.cell], seeds, spec.controller)
+            seeds = [run.seed for run in block]
+            ref = task.remote(scenarios[block[0].cell], seeds, spec.model, spec.controller)
             pending[ref] = block
 
     try:
