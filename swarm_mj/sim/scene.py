@@ -92,7 +92,8 @@ def build_swarm_scene(
 
     # Without visuals, one vehicle is composed and its elements copied for the
     # others (`_copies`): the same MJCF as composing each, at a fraction of
-    # dm_control's cost per vehicle (37 ms; 4.7 s for 128 vehicles).
+    # dm_control's cost per vehicle (128 vehicles: 0.08 s against 2.6 s,
+    # scripts/worlds_cost.py).
     composed = 1 if copy_vehicles and not visual and n > 1 else n
     for i in range(composed):
         v = mjcf.from_path(str(vehicle))
