@@ -54,9 +54,10 @@ _compiled, _inlined = decorators(__file__, depends=(rotors.__file__,))
 _released = numba.njit(error_model="numpy", cache=True, nogil=True)
 
 # The loop's own per-vehicle fields: the position error after the last step;
-# the scores of the vehicle's world (swarm_mj/sim/worlds.py: many in one
-# scene), added up on the world's first vehicle (`score_into`, its index) in
-# the order the run's own scores are, so that they are the same to the bit;
+# the run's scores (squared errors, samples far from the reference, samples),
+# added up on the first vehicle of the vehicle's run (`score_into`, its index:
+# 0 for a run alone, each world's own in a block of worlds, swarm_mj/sim/
+# worlds.py), so that a world adds them up in the order its run alone does;
 # 1.0 while its failures are looked for (a world whose vehicle failed stops
 # looking, as a run does).
 LOOP_STATE = [
@@ -87,15 +88,12 @@ CONSTANTS = np.dtype(
         LOOP_CONSTANTS,
     )
 )
-# The run's accumulators (the scores of `swarm_mj.sim.physical`).
+# The run's clock and step count.
 SCALARS = np.dtype(
     [
         ("time", "f8"),  # s, time along the path segment
         ("steps", "f8"),  # physics steps the controller has run (PID: position loop every few)
         ("first", "f8"),  # 1.0 before the controller's first step (no last gyro reading yet)
-        ("sq_err", "f8"),
-        ("far", "f8"),
-        ("samples", "f8"),
     ]
 )
 
@@ -169,13 +167,10 @@ def _step(b, score, control, use_measured, check, controller, work, rot):
                 s.error[a] = e
                 err_sq += e * e
             if s.live > 0.0:
-                sc.sq_err += err_sq
                 world = st[s.score_into]
                 world.score_sq_err += err_sq
                 if err_sq > c.far_sq:
-                    sc.far += 1.0
                     world.score_far += 1.0
-                sc.samples += 1.0
                 world.score_samples += 1.0
                 if check and s.watched > 0.0:
                     if flipped < 0 and z_up(qpos[pa + 3 : pa + 7]) < 0.0:
@@ -440,14 +435,15 @@ class FlightLoop:
     def set_live(self, live: np.ndarray) -> None:
         self.state["live"] = live
 
-    def accumulators(self) -> tuple[float, int, int]:
-        """(sum of squared errors, samples, samples far from the reference)."""
-        s = self.scalars[0]
-        return float(s["sq_err"]), int(s["samples"]), int(s["far"])
+    def accumulators(self, first: int = 0) -> tuple[float, int, int]:
+        """(sum of squared errors, samples, samples far from the reference) of
+        the run whose scores add up on vehicle `first` (LOOP_STATE)."""
+        s = self.state[first]
+        return float(s["score_sq_err"]), int(s["score_samples"]), int(s["score_far"])
 
     def restore_accumulators(self, saved: tuple[float, int, int]) -> None:
-        s = self.scalars[0]
-        s["sq_err"], s["samples"], s["far"] = saved
+        s = self.state[0]
+        s["score_sq_err"], s["score_samples"], s["score_far"] = saved
 
     def new_waypoint(self, waypoint: np.ndarray) -> None:
         new_waypoint(

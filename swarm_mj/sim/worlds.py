@@ -357,18 +357,13 @@ class _Block:
         position = self.data.qpos[self.pos_idx[w.agents]]
         w.record.reached(k, position, w.planner.active)
         w.done = k + 1
-        w.scores = self._scores(w)
+        w.scores = self.loop.accumulators(w.agents.start)
         stalled = None if w.watch is None else w.watch.update(w.done, position)
         if stalled is not None:
             w.status = with_earlier(stalled, w.status)
             self._end(w)
         elif w.done >= w.scenario.iterations:
             self._end(w)
-
-    def _scores(self, w: _World) -> tuple:
-        """The world's tracking scores, kept on its first vehicle (kernels.LOOP_STATE)."""
-        first = self.loop.state[w.agents.start]
-        return float(first["score_sq_err"]), int(first["score_samples"]), int(first["score_far"])
 
     def _end(self, w: _World) -> None:
         """The world's run is over: its scores are kept, its vehicles hover
