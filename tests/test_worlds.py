@@ -148,3 +148,18 @@ def test_a_users_planner_that_raises_ends_its_world_as_it_ends_its_run(tmp_path,
     assert m["status"] == "error" and m["iterations_completed"] == 12
     assert "out of ideas" in m["error"] and batch[0].metrics["status"] == "ok"
     _same(batch, [calm, failing])
+
+
+def test_the_worlds_cost_script_reports_each_part(capsys):
+    """scripts/worlds_cost.py, the command docs/performance.md cites, small."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+    try:
+        import worlds_cost
+    finally:
+        sys.path.pop(0)
+    assert worlds_cost.main(["--worlds", "2", "--agents", "2", "--compose", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "| 3 |" in out and "block of 2 worlds x 2" in out and "in two threads" in out
