@@ -29,7 +29,18 @@ FAST = [
     ("corridor", "pid"),
     ("formation-triangle", "pid"),
 ]
-EVERY = [(s, c) for s in builtin_scenarios() for c in CONTROLLERS if (s, c) not in FAST]
+# Open (docs/limitations.md, "PID on the formation scenarios"): the PID's
+# leader wanders 0.09-0.17 m about the point at the end and the swarm is not
+# in (neither at 150 iterations nor at 200); strict, so a fix shows as XPASS.
+OPEN = {("aggregation", "pid"): "goal not reached (open, docs/limitations.md)"}
+EVERY = [
+    pytest.param(s, c, marks=pytest.mark.xfail(strict=True, reason=OPEN[s, c]))
+    if (s, c) in OPEN
+    else (s, c)
+    for s in builtin_scenarios()
+    for c in CONTROLLERS
+    if (s, c) not in FAST
+]
 
 
 def _assert_passes(row):

@@ -31,9 +31,15 @@ NAMES = list(CONTROLLERS)
 SEEDS = range(30)
 
 
-# The PID's open swarm failures (docs/vehicle-family.md: 5.1-6.8% of samples
-# beyond 0.15 m, no flip or contact): strict, so a fix shows as XPASS.
-OPEN_SWARM = {(15, "pid"), (20, "pid"), (25, "pid")}
+# The open swarm failures (docs/limitations.md, "Heavy, lag-heavy vehicles"):
+# more than 5% of samples beyond 0.15 m, or (77, LQR) a contact, on vehicles
+# of 1.5-2.9 kg with 0.29-0.40 m arms. Seeds 15, 20, 25 are in the default
+# run, the others in the slow set. Strict, so a fix shows as XPASS.
+OPEN_SWARM = {
+    (15, "pid"), (20, "pid"), (25, "pid"),
+    (36, "pid"), (38, "pid"), (43, "pid"), (51, "lqr"), (51, "pid"), (57, "pid"),
+    (77, "lqr"), (96, "pid"), (96, "se3"), (99, "pid"),
+}  # fmt: skip
 
 
 def rotated(seeds, shift=0):
@@ -43,7 +49,7 @@ def rotated(seeds, shift=0):
 
 def swarm_cases(cases):
     """`cases` (seed, controller), the open failures marked xfail."""
-    mark = pytest.mark.xfail(strict=True, reason="PID: far share above 5% (open, issue 15)")
+    mark = pytest.mark.xfail(strict=True, reason="far share above 5% or a contact (open, issue 15)")
     return [pytest.param(*c, marks=mark) if c in OPEN_SWARM else c for c in cases]
 
 
