@@ -33,8 +33,8 @@ SEEDS = range(30)
 
 # The open swarm failures (docs/limitations.md, "Heavy, lag-heavy vehicles"):
 # more than 5% of samples beyond 0.15 m, or (77, LQR) a contact, on vehicles
-# of 1.5-2.9 kg with 0.29-0.40 m arms. Seeds 15, 20, 25 are in the default
-# run, the others in the slow set. Strict, so a fix shows as XPASS.
+# of 1.5-2.9 kg with 0.29-0.40 m arms. Of these pairs the default run flies
+# (15, PID); the slow set flies them all. Strict, so a fix shows as XPASS.
 OPEN_SWARM = {
     (15, "pid"), (20, "pid"), (25, "pid"),
     (36, "pid"), (38, "pid"), (43, "pid"), (51, "lqr"), (51, "pid"), (57, "pid"),
