@@ -36,7 +36,7 @@ import numpy as np
 from controllers.compiled import WORK_COLUMNS, WORK_ROWS, decorators
 from controllers.reference import STATE as REFERENCE_STATE
 from controllers.rows import body_torque, clip, row_scale
-from controllers.vehicle import VehicleParams, vehicle_params
+from controllers.vehicle import VehicleParams, angular_acceleration_authority, vehicle_params
 
 compiled, inlined = decorators(__file__)
 
@@ -226,18 +226,6 @@ def angular_acceleration_limit(params: VehicleParams) -> np.ndarray:
     roll_pitch = TORQUE_SHARE / use[:, :2].sum(axis=1).max()
     yaw = (1.0 - TORQUE_SHARE) / use[:, 2].max()
     return np.array([roll_pitch, roll_pitch, yaw])
-
-
-def angular_acceleration_authority(params: VehicleParams) -> np.ndarray:
-    """(3,) rad/s^2: the angular acceleration about each body axis the rotors can
-    give from hover (each rotor moved by the smaller of its margins up and down),
-    from the model's rotor positions, thrust range, yaw torques and inertia."""
-    hover = params.hover_rotor_thrusts
-    margin = np.minimum(hover - params.thrust_min, params.thrust_max - hover)
-    lever = np.abs(
-        np.column_stack([params.rotor_pos[:, 1], params.rotor_pos[:, 0], params.rotor_torque])
-    )
-    return (margin @ lever) / np.diag(params.inertia)
 
 
 def fastest_pole(gains: PIDGains) -> float:

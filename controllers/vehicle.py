@@ -13,6 +13,7 @@ constant dynprm[0]); gain 1, no bias.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -258,6 +259,36 @@ def check_hover(params: VehicleParams, name: str = "vehicle") -> None:
             f"at most {1 / MIN_HOVER_HEADROOM:.0%} ({MIN_HOVER_HEADROOM:g} times the hover "
             "thrust: level flight at the controllers' largest tilt, and torque)"
         )
+
+
+def angular_acceleration_authority(params: VehicleParams) -> np.ndarray:
+    """(3,) rad/s^2: the angular acceleration about each body axis the rotors can
+    give from hover (each rotor moved by the smaller of its margins up and down),
+    from the model's rotor positions, thrust range, yaw torques and inertia."""
+    hover = params.hover_rotor_thrusts
+    margin = np.minimum(hover - params.thrust_min, params.thrust_max - hover)
+    lever = np.abs(
+        np.column_stack([params.rotor_pos[:, 1], params.rotor_pos[:, 0], params.rotor_torque])
+    )
+    return (margin @ lever) / np.diag(params.inertia)
+
+
+# Share of the roll/pitch authority a tilt is planned with in `tilt_time` (the
+# rest is the attitude loop's to correct with: pid.BRAKE_SHARE's half).
+TILT_AUTHORITY = 0.5
+
+
+def tilt_time(params: VehicleParams, acceleration: float) -> float:
+    """s: how long the vehicle needs to tilt from level to where its lift gives
+    a horizontal `acceleration` (m/s^2, at atan(a / g)): a bang-bang turn
+    under TILT_AUTHORITY of its weaker roll/pitch angular acceleration
+    authority, plus its motor lag; from the compiled model's rotor positions,
+    thrust range, inertia and motor time constants. Until then it cannot
+    follow a reference that asks for that acceleration (the Crazyflie: 0.17 s
+    for 0.8 g)."""
+    tilt = math.atan(acceleration / params.gravity)
+    alpha = TILT_AUTHORITY * float(angular_acceleration_authority(params)[:2].min())
+    return 2.0 * math.sqrt(tilt / alpha) + float(np.max(params.motor_tau))
 
 
 def load_vehicle(path: str | Path) -> VehicleParams:

@@ -4,12 +4,17 @@ import json
 import subprocess
 import sys
 
+import mujoco
 import numpy as np
 import pytest
 
 import swarm_mj
 from controllers import CONTROLLERS
-from swarm_mj.scenario import builtin_scenarios
+from controllers.reference import acceleration_limit
+from controllers.vehicle import tilt_time, vehicle_params
+from swarm_mj.planning.consensus import delayed_gain_bound
+from swarm_mj.scenario import builtin_scenarios, load_scenario
+from swarm_mj.sim.physical import physical_scenario
 from swarm_mj.studies.flightcheck import check
 
 
@@ -68,6 +73,36 @@ def test_physical_runs_use_the_default_speed_bound():
     m = swarm_mj.simulate("formation-square", model="physical", overrides={"iterations": 2}).metrics
     assert m["resolved_scenario"]["planner"]["max_speed"] == 1.5
     assert m["resolved_scenario"]["planner"]["min_altitude"] is None  # the safety distance
+
+
+@pytest.mark.parametrize("delay", [0, 1, 2, 3, 5])
+def test_the_delayed_consensus_loop_is_stable_below_its_gain_bound_only(delay):
+    # x(k+1) = x(k) - g x(k - d): decays below delayed_gain_bound(d), grows above.
+    bound = delayed_gain_bound(delay)
+    for gain, grows in ((0.97 * bound, False), (1.03 * bound, True)):
+        x = [1.0] * (delay + 1)
+        for _ in range(3000):
+            x.append(x[-1] - gain * x[-1 - delay])
+        assert (abs(x[-1]) > 1.0) == grows, (delay, gain)
+
+
+def test_the_flown_consensus_gain_is_what_the_vehicle_s_lag_allows(tmp_path):
+    from models.generate import random_spec, write_vehicle
+
+    flown = physical_scenario(load_scenario("formation-square"))
+    assert 0.6 < flown.planner.step <= 0.7  # the Crazyflie: about the method's 0.7
+    # A 1.8 kg vehicle on 0.4 m arms with 65 ms motors tilts for 0.33 s: over
+    # three planner periods, where 0.7 would answer errors it has not removed.
+    heavy = str(write_vehicle(random_spec(20), tmp_path))
+    s = load_scenario("formation-square", {"swarm.vehicle": heavy})
+    params = vehicle_params(mujoco.MjModel.from_xml_path(heavy))
+    assert tilt_time(params, acceleration_limit(params)) > 3 * s.planner.dt
+    assert 0.3 < physical_scenario(s).planner.step < 0.45
+    # A file's own step is flown as set; the other methods keep theirs.
+    own = load_scenario("formation-square", {"swarm.vehicle": heavy, "planner.step": 0.9})
+    assert physical_scenario(own).planner.step == 0.9
+    paper = load_scenario("formation-square", {"swarm.vehicle": heavy, "planner.method": "paper"})
+    assert physical_scenario(paper).planner.step is None
 
 
 def test_physical_runs_are_deterministic_and_record_states():

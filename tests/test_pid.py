@@ -10,10 +10,9 @@ from controllers.pid import (
     LAG_SPEEDUP,
     TORQUE_SHARE,
     PIDController,
-    angular_acceleration_authority,
     design_pid,
 )
-from controllers.vehicle import vehicle_params
+from controllers.vehicle import angular_acceleration_authority, vehicle_params
 from swarm_mj.common.paths import vehicle_path
 
 

@@ -11,6 +11,7 @@ from swarm_mj.planning.planner import speed_bound
 from swarm_mj.scenario import ScenarioError, load_scenario
 from swarm_mj.scenario.schema import METHODS as SCHEMA_METHODS
 from swarm_mj.sim.models import MODELS, Model, model
+from swarm_mj.sim.physical import lagged_step
 from swarm_mj.sim.simulate import MODELS as SIMULATE_MODELS
 
 
@@ -57,7 +58,7 @@ def test_each_model_prepares_the_scenario_it_flies():
     s = load_scenario("formation-square")
     assert model("ideal").prepare(s) is s and speed_bound(s) is None
     flown = model("physical").prepare(s)
-    assert speed_bound(flown) == 1.5 and flown.planner.step == 0.7
+    assert speed_bound(flown) == 1.5 and flown.planner.step == min(0.7, lagged_step(s))
     # The ideal model says which faults it cannot represent; the physical none.
     windy = load_scenario("formation-square", {"faults.wind.force": [0.1, 0, 0]})
     assert "faults.wind: no effect in the ideal model" in model("ideal").warnings(windy)[0]

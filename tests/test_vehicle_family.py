@@ -32,14 +32,17 @@ SEEDS = range(30)
 
 
 # The open swarm failures (docs/limitations.md, "Heavy, lag-heavy vehicles"):
-# more than 5% of samples beyond 0.15 m, or (77, LQR) a contact, on vehicles
-# of 1.5-2.9 kg with 0.29-0.40 m arms. Of these pairs the default run flies
-# (15, PID); the slow set flies them all. Strict, so a fix shows as XPASS.
+# more than 5% of samples beyond 0.15 m, on vehicles of 1.5-2.9 kg with
+# 0.29-0.40 m arms; all in the slow set. Strict, so a fix shows as XPASS.
 OPEN_SWARM = {
-    (15, "pid"), (20, "pid"), (25, "pid"),
-    (36, "pid"), (38, "pid"), (43, "pid"), (51, "lqr"), (51, "pid"), (57, "pid"),
-    (77, "lqr"), (96, "pid"), (96, "se3"), (99, "pid"),
-}  # fmt: skip
+    (36, "pid"),
+    (38, "pid"),
+    (51, "pid"),
+    (57, "pid"),
+    (96, "pid"),
+    (96, "se3"),
+    (99, "pid"),
+}
 
 
 def rotated(seeds, shift=0):

@@ -10,9 +10,19 @@ common reference instead of a common point. Agents without neighbours stay put
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from swarm_mj.planning.topology import Graph, as_graph
+
+
+def delayed_gain_bound(delay: float) -> float:
+    """The largest gain g for which x(k+1) = x(k) - g x(k - d), an agent that
+    corrects by g an error it sees d iterations late, is stable (d >= 0, in
+    iterations): 2 sin(pi / (2 (2 d + 1))). d = 0: 2; d = 1: 1; d = 2: 0.62;
+    d = 3: 0.45 (the roots of z^(d+1) - z^d + g reach the unit circle)."""
+    return 2.0 * math.sin(math.pi / (2.0 * (2.0 * delay + 1.0)))
 
 
 def neighbour_mean(

@@ -39,7 +39,8 @@ class Method(SwarmPlanner):
       name: as `planner.method` spells it.
       default_step: `planner.step` where the scenario sets none.
       flown_step: the default step where the waypoints are flown by vehicles
-        fed their measured positions (the physical model); None: default_step.
+        fed their measured positions (the physical model; less for a vehicle
+        whose lag allows less, sim/physical.lagged_step); None: default_step.
     """
 
     name: ClassVar[str]

@@ -13,6 +13,8 @@ is reported in the metrics' `status`.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from controllers import CONTROLLERS
@@ -20,9 +22,10 @@ from controllers.estimator import ACCEL_NOISE, KalmanFilter
 from controllers.interface import References, SwarmController, VehicleState
 from controllers.mixer import mix
 from controllers.reference import acceleration_limit
-from controllers.vehicle import VehicleError, vehicle_params
+from controllers.vehicle import VehicleError, VehicleParams, tilt_time, vehicle_params
 from swarm_mj.common.errors import UserCodeError
 from swarm_mj.common.paths import vehicle_path
+from swarm_mj.planning.consensus import delayed_gain_bound
 from swarm_mj.planning.interface import Observation
 from swarm_mj.planning.methods import METHODS
 from swarm_mj.planning.planner import PlannerStep, speed_bound
@@ -61,8 +64,23 @@ def physical_defaults(scenario: Scenario) -> dict[str, float]:
     # does not read planner.step.
     flown_step = METHODS[pl.method].flown_step if pl.method in METHODS else None
     if flown_step is not None and pl.step is None:
-        out["step"] = flown_step
+        out["step"] = min(flown_step, lagged_step(scenario))
     return out
+
+
+def lagged_step(scenario: Scenario) -> float:
+    """The consensus gain the vehicle's lag allows: `delayed_gain_bound` for a
+    delay of the vehicle's `tilt_time` to the reference's largest acceleration,
+    in planner iterations, rounded down to 0.001 (a value a scenario file can
+    repeat). The planner sees the vehicles where they are, not where it sent
+    them: a gain that corrects the whole error each iteration answers errors
+    the vehicles have not had time to remove yet, and the swarm oscillates
+    (docs/physical.md, "Consensus gain"). The Crazyflie: 0.686;
+    research_quad 0.505; a 1.8 kg vehicle on 0.4 m arms with 65 ms motors
+    0.413."""
+    params = vehicle_of(scenario)
+    delay = tilt_time(params, acceleration_limit(params)) / scenario.planner.dt
+    return math.floor(delayed_gain_bound(delay) * 1e3) / 1e3
 
 
 def physical_scenario(scenario: Scenario) -> Scenario:
@@ -75,17 +93,23 @@ def physical_scenario(scenario: Scenario) -> Scenario:
     return scenario.replace(planner=planner)
 
 
-def check_vehicle(scenario: Scenario) -> None:
-    """Refuse a vehicle MJCF the controllers cannot fly (see controllers/vehicle.py),
-    and a degraded motor the vehicle does not have."""
+def vehicle_of(scenario: Scenario) -> VehicleParams:
+    """The parameters of the scenario's vehicle MJCF (controllers/vehicle.py);
+    a one-line ScenarioError naming swarm.vehicle for one the controllers
+    cannot fly."""
     import mujoco
 
     path = vehicle_path(scenario.swarm.vehicle)
     try:
-        params = vehicle_params(mujoco.MjModel.from_xml_path(str(path)))
+        return vehicle_params(mujoco.MjModel.from_xml_path(str(path)))
     except VehicleError as exc:
         raise ScenarioError(f"{scenario.source}: swarm.vehicle: {path}: {exc}") from None
-    rotors = params.rotor_names
+
+
+def check_vehicle(scenario: Scenario) -> None:
+    """Refuse a vehicle MJCF the controllers cannot fly (see controllers/vehicle.py),
+    and a degraded motor the vehicle does not have."""
+    rotors = vehicle_of(scenario).rotor_names
     for i, d in enumerate(scenario.faults.motor_degradation):
         if d.motor >= len(rotors):
             raise ScenarioError(
