@@ -52,7 +52,7 @@ def rotated(seeds, shift=0):
 
 def swarm_cases(cases):
     """`cases` (seed, controller), the open failures marked xfail."""
-    mark = pytest.mark.xfail(strict=True, reason="far share above 5% or a contact (open, issue 15)")
+    mark = pytest.mark.xfail(strict=True, reason="far share above 5% (open, issue 15)")
     return [pytest.param(*c, marks=mark) if c in OPEN_SWARM else c for c in cases]
 
 
