@@ -1,10 +1,11 @@
 """The single file's rules against deadlock (issue 16; docs/methods.md,
 "Narrow passages"): the file starts at its head, a follower in it hears the
 file ahead and not the let-go, an agent cut off (as messages flow) from the
-leader is led by the pattern, a blocked follower heads up the trail, an
-agent leaves the file only by a way out of obstacle repulsion, and the lead
-goes only to agents whose pattern fits at the goal. Each rule is held on a
-study field it was needed on, and the geometry in closed form."""
+leader is led by the pattern, an agent let go flies straight to its slot
+and stays let go, a blocked follower heads up the trail, an agent leaves the
+file only by a way out of obstacle repulsion, and the lead goes only to
+agents whose pattern fits at the goal. Each rule is held on a study field it
+was needed on, and the geometry in closed form."""
 
 from __future__ import annotations
 
@@ -41,7 +42,13 @@ NEEDS = [
     ("not the let-go", "pillars", 16, 0),
     # let-go agents whose ways only kept the safety distance met in the
     # wall's opening and held each other there
-    ("out of repulsion", "wall", 16, 4),
+    ("out of repulsion", "wall", 16, 11),
+    # an agent let go was pushed off its way by a pillar's repulsion, went
+    # back in the file, behind an agent already in its slot, and stayed there
+    ("let go for good", "pillars", 6, 18),
+    # let go for good but flying by consensus, those far behind their slots
+    # drew the others back into the field
+    ("let-go by consensus", "pillars", 16, 19),
 ]
 
 
@@ -56,6 +63,24 @@ def _switched_off(rule: str, monkeypatch) -> None:
         monkeypatch.setattr(methods.Method, "_ways_clear", _ways_keep_the_safety_distance)
     elif rule == "not the let-go":  # a follower in the file hears all ahead, let-go too
         monkeypatch.setattr(methods.Method, "_file_links", _hears_all_ahead)
+    elif rule == "let go for good":  # let go only while its way counts as clear, as before
+        update = methods.Method._update_pattern
+
+        def forgetful(self, x, target, obs):
+            self.let_go[:] = False
+            return update(self, x, target, obs)
+
+        monkeypatch.setattr(methods.Method, "_update_pattern", forgetful)
+    elif rule == "let-go by consensus":  # the let-go agree on their offsets, as before
+        led = methods.Method._led_by_the_pattern
+
+        def by_consensus(self, x, wanted, slots, graph, obs):
+            agreed = wanted.copy()
+            led(self, x, wanted, slots, graph, obs)
+            heard = np.isnan(self.file_arc) & ~self._cut_off(graph)  # the leader's own is reset
+            wanted[heard] = agreed[heard]
+
+        monkeypatch.setattr(methods.Method, "_led_by_the_pattern", by_consensus)
     elif rule == "cut off":
         monkeypatch.setattr(methods.Method, "_cut_off", lambda self, graph: np.zeros(self.n, bool))
     else:  # every follower's way counts as clear while the pattern leads
@@ -85,26 +110,27 @@ def _hears_all_ahead(self, graph):
 @pytest.mark.parametrize(
     ("kind", "agents", "seed"),
     [("wall", 8, 10), ("pillars", 8, 16), ("pillars", 8, 0), ("maze", 8, 10), ("pillars", 6, 1)]
-    + [("pillars", 16, 0), ("pillars", 16, 2), ("wall", 16, 4)],
+    + [("pillars", 16, 0), ("pillars", 16, 2), ("wall", 16, 4)]
+    + [("pillars", 6, 18), ("pillars", 16, 19)],
 )
 def test_a_file_gets_through_the_field_it_once_stalled_in(kind, agents, seed):
     m = _fly(kind, agents, seed)
     assert not _missed(m), _missed(m)
 
 
-@pytest.mark.parametrize(("kind", "seed"), [("pillars", 6), ("maze", 16)])
+@pytest.mark.parametrize(("kind", "seed"), [("maze", 6), ("maze", 21)])
 def test_a_blocked_follower_up_the_trail_brings_the_swarm_in_sooner(kind, seed, monkeypatch):
     """Blocked, up the trail: no study field fails without it any more (N = 8
-    and 16, seeds 0-24), but without it the swarm arrives later on 39 of
-    those 150 (up to 76 iterations) and earlier on 6 (up to 19); here
-    (N = 16) 76 and 70 iterations later (729 and 725 with it)."""
+    and 16, seeds 0-24), but without it the swarm arrives later on 27 of
+    those 150 (up to 57 iterations) and earlier on 3 (up to 3); here
+    (N = 16) 57 and 51 iterations later (670 and 614 with it)."""
     with_it = simulate(study.build(kind, 16, seed), "ideal")
     _switched_off("blocked", monkeypatch)
     without = simulate(study.build(kind, 16, seed), "ideal")
     tol = with_it.scenario.mission.tolerance
     arrived = [study.goal_iteration(r, tol) for r in (with_it, without)]
     assert not _missed(with_it.metrics) and arrived[0] is not None
-    assert arrived[1] is None or arrived[1] - arrived[0] >= 50, arrived
+    assert arrived[1] is None or arrived[1] - arrived[0] >= 40, arrived
 
 
 @pytest.mark.parametrize(("rule", "kind", "agents", "seed"), NEEDS)
@@ -178,6 +204,22 @@ def test_a_file_that_lines_up_the_way_it_came_leaves_no_agent_behind_a_box(monke
     job = study.Job("maze", 8, "pid", 5)
     assert not study.failed_criteria(study.run_job(job))
     _switched_off("the way it came", monkeypatch)
+    row = study.run_job(job)
+    assert row["status"] == "stalled", row["status"]
+
+
+def test_the_study_s_one_stall_re_forms_now_and_stalls_without_the_let_go_rules(monkeypatch):
+    """Pillars, N = 16, seed 32, LQR (the one stall of the 1800-run study
+    before the two let-go rules): the leader parked on the goal, agents let
+    go while their ways counted as clear flew by consensus with each other,
+    went back in the file when it took them off those ways, the file's ranks
+    changed from one iteration to the next, and the file churned at the goal
+    until the run stalled. With the rules (either would do here) the swarm
+    re-forms at the goal."""
+    job = study.Job("pillars", 16, "lqr", 32)
+    assert not study.failed_criteria(study.run_job(job))
+    _switched_off("let go for good", monkeypatch)
+    _switched_off("let-go by consensus", monkeypatch)
     row = study.run_job(job)
     assert row["status"] == "stalled", row["status"]
 

@@ -324,9 +324,7 @@ def test_bad_flag_from_the_shell_has_no_traceback():
 
 # Runs known to miss the bar, each named with why (docs/limitations.md): held
 # to failing, so that one that starts passing is taken off the list.
-OPEN_RUNS = {
-    ("pillars", 16, "lqr", 32): "stalled: the file at the goal churns with agents cut off",
-}
+OPEN_RUNS: dict[tuple, str] = {}  # none now (pillars N = 16 LQR seed 32 re-forms)
 
 
 @pytest.mark.slow

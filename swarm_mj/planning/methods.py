@@ -75,6 +75,7 @@ class Method(SwarmPlanner):
         self.file_heading = np.array([1.0, 0.0, 0.0])
         self.trail: list[np.ndarray] = []
         self.clear_for = 0
+        self.let_go = np.zeros(self.n, dtype=bool)  # left the file for their slots
         anchor = x0[self.leader]
         path_start = np.array(ms.start if ms.start is not None else anchor, float)
         self.heading = _initial_heading(scenario, anchor, path_start)
@@ -131,10 +132,18 @@ class Method(SwarmPlanner):
         # dissolves once every way is clear (else it would stay for good when
         # the target is less than a file's length past the obstacles; released
         # all at once, an agent still behind a wall flew into its face and
-        # stayed there).
+        # stayed there). Let go, an agent stays let go while the leader stays
+        # parked: flying to its slot past a pillar, whose repulsion took it to
+        # where its way no longer counted as clear, an agent went back in the
+        # file, behind an agent already in its slot, and stayed there
+        # (obstacle study, ideal, pillars, N = 6, seed 18).
         commanded = x if obs.waypoints is None else obs.waypoints
         arrived = self._parked(commanded, target) and self._pattern_clear(target, obs)
-        released = self._ways_clear(x, target, obs) if arrived else np.zeros(self.n, bool)
+        if arrived:
+            self.let_go |= self._ways_clear(x, target, obs)
+        else:
+            self.let_go[:] = False
+        released = self.let_go.copy()
         # The file holds while agents are cut off from the leader: it leads
         # them back (`_led_by_the_pattern`), where eq 2 would hold them.
         cut_off = self.single_file and bool(self._cut_off(self._file_links(obs.graph)).any())
@@ -163,11 +172,13 @@ class Method(SwarmPlanner):
 
     def _file_links(self, graph: Graph) -> Graph:
         """The links a file flies on: a follower in it hears only the leader
-        and the file ahead of it; the agents let go to their slots hear the
-        leader and each other. With every link, consensus made the file one
-        rigid, translated copy of the trail: the agents held by a pillar held
-        back those ahead of them, and the file stopped, leader parked at the
-        goal (pillars, N = 8, seed 0). Hearing the let-go, the file took on
+        and the file ahead of it; the agents let go to their slots (which fly
+        to them straight, `_led_by_the_pattern`) hear the leader and each
+        other, so a chain through them to the leader counts (`_cut_off`:
+        the file holds until none is cut off). With every link, consensus
+        made the file one rigid, translated copy of the trail: the agents
+        held by a pillar held back those ahead of them, and the file stopped,
+        leader parked at the goal (pillars, N = 8, seed 0). Hearing the let-go, the file took on
         their offsets from their slots at the goal, tens of metres at N = 16,
         and flew back down the trail (pillars, N = 16, seed 0)."""
         in_file = ~np.isnan(self.file_arc)
@@ -190,19 +201,25 @@ class Method(SwarmPlanner):
         self, x: np.ndarray, wanted: np.ndarray, slots: np.ndarray, graph: Graph, obs: Observation
     ) -> None:
         """In place, while the file is in force. The pattern the leader imposes
-        is known to all; only the agreement on it needs links. Two followers
+        is known to all; only the agreement on it needs links. Three followers
         are led by it rather than by consensus:
+        - one let go from the file: straight to its slot (that way is clear:
+          it is why it was let go). By consensus among the let-go, those still
+          far behind their slots drew the others back with them, out of the
+          clear and back into the field (obstacle study, ideal, N = 16: 11 of
+          75 fields, with agents let go for good, `_update_pattern`; before,
+          the churn of pillars, N = 16, LQR, seed 32);
         - one in the file whose straight way to where consensus sends it does
           not keep the safety distance: one spacing up the leader's trail
           from where it is. Pressed against the obstacle, it stayed there
           (obstacle study, ideal, N = 8: wall seeds 10, 16, 18, maze 10);
-        - one cut off from the leader, with no chain of links to it (eq 2, or
-          its group's own agreement, would hold it): let go from the file,
-          straight to its slot (that way is clear: it is why it was let go);
-          in the file, up the trail (pillars seed 16)."""
+        - one in the file cut off from the leader, with no chain of links to
+          it (eq 2, or its group's own agreement, would hold it): up the
+          trail (pillars seed 16)."""
         cut_off = self._cut_off(graph)
         in_file = ~np.isnan(self.file_arc)
-        let_go = cut_off & ~in_file
+        let_go = ~in_file & self.active
+        let_go[self.leader] = False  # it heads the file, to its target
         wanted[let_go] = slots[let_go]
         followers = np.flatnonzero(in_file & self.active)
         safety = self.scenario.swarm.safety_distance
