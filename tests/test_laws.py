@@ -8,7 +8,7 @@ from hypothesis.extra.numpy import arrays
 
 from swarm_mj.planning import consensus, leader, newton, repulsion, topology
 from swarm_mj.planning.formations import desired_distances, pattern_offsets
-from swarm_mj.planning.obstacles import ObstacleSet, nearest_points, push_out
+from swarm_mj.planning.obstacles import ObstacleSet, nearest_points, push_out, signed_distances
 from swarm_mj.planning.trajectories import step_towards, trajectory_point
 
 # ----------------------------------------------------------------- topology
@@ -216,6 +216,32 @@ def test_cylinder_nearest_points_side_cap_and_inside():
         pts[:, 0], [[0.5, 0, 1.0], [0.1, 0, 2.0], [0, 0.5, 1.0], [0.5, 0, 2.0]]
     )
     np.testing.assert_allclose(dist[:, 0], [1.5, 1.0, -0.1, np.sqrt(2.0)])
+
+
+def test_signed_distances_are_nearest_points_distances_bit_for_bit():
+    """The distance-only query runs the same operations: the same bits, for
+    points outside, inside, on the axis and on a face of boxes and cylinders."""
+    rng = np.random.default_rng(7)
+    obstacles = ObstacleSet(
+        box_center=rng.uniform(-2, 2, (3, 3)),
+        box_half=rng.uniform(0.2, 1.0, (3, 3)),
+        cyl_center=rng.uniform(-2, 2, (4, 3)),
+        cyl_radius=rng.uniform(0.2, 0.8, 4),
+        cyl_half_height=rng.uniform(0.5, 2.0, 4),
+    )
+    x = np.concatenate(
+        [
+            rng.uniform(-4, 4, (500, 3)),
+            obstacles.cyl_center,  # on the axis, inside
+            obstacles.box_center + obstacles.box_half * [1, 0, 0],  # on a face
+        ]
+    )
+    _, want = nearest_points(x, obstacles)
+    got = signed_distances(x, obstacles)
+    assert (want < 0).any() and (want > 0).any()
+    np.testing.assert_array_equal(got, want)
+    for kinds in (obstacles, BOX, CYL, ObstacleSet.empty()):
+        np.testing.assert_array_equal(signed_distances(x, kinds), nearest_points(x, kinds)[1])
 
 
 def test_push_out_keeps_the_margin():

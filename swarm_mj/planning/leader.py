@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_mj.planning.obstacles import ObstacleSet, nearest_points
+from swarm_mj.planning.obstacles import ObstacleSet, signed_distances
 
 # Slot positions checked per call of `fitting` (bounds its temporary arrays).
 _FIT_POINTS = 1 << 16
@@ -39,7 +39,7 @@ def fitting(
     for start in range(0, n, block):
         lead = slots[start : start + block]
         placed = goal + slots[None, :, :] - lead[:, None, :]  # (B, N, 3)
-        _, d = nearest_points(placed.reshape(-1, 3), obstacles)
+        d = signed_distances(placed.reshape(-1, 3), obstacles)
         nearest = d.min(axis=1, initial=np.inf).reshape(len(lead), n).min(axis=1)
         fits[start : start + block] = nearest >= clearance
     return fits

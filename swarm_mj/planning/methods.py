@@ -20,7 +20,7 @@ import numpy as np
 
 from swarm_mj.planning import consensus, newton, repulsion, topology
 from swarm_mj.planning.interface import Observation, SwarmPlanner
-from swarm_mj.planning.obstacles import nearest_points
+from swarm_mj.planning.obstacles import signed_distances
 
 if TYPE_CHECKING:
     from swarm_mj.planning.topology import Graph
@@ -258,7 +258,7 @@ class Method(SwarmPlanner):
     def _pattern_clear(self, target: np.ndarray, obs: Observation) -> bool:
         """The nominal pattern placed on the leader's target is outside obstacle repulsion."""
         slots = self._pattern_on(target, obs)
-        _, d_slots = nearest_points(slots[self.active], obs.obstacles)
+        d_slots = signed_distances(slots[self.active], obs.obstacles)
         return bool(d_slots.min() >= self.eps_obstacle)
 
     def _ways_clear(self, x: np.ndarray, target: np.ndarray, obs: Observation) -> np.ndarray:
@@ -281,7 +281,7 @@ class Method(SwarmPlanner):
         (m; a number, or one per segment) from `obstacles`."""
         u = np.linspace(0.0, 1.0, _WAY_SAMPLES)[:, None, None]
         points = (a + u * (b - a)).reshape(-1, 3)  # (S * R, 3)
-        _, d = nearest_points(points, obstacles)
+        d = signed_distances(points, obstacles)
         closest = d.min(axis=1, initial=np.inf).reshape(_WAY_SAMPLES, len(a)).min(axis=0)
         return closest >= margin
 

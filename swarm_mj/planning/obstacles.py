@@ -43,56 +43,95 @@ def nearest_points(positions: np.ndarray, obstacles: ObstacleSet) -> tuple[np.nd
     return np.concatenate([pts_b, pts_c], axis=1), np.concatenate([dist_b, dist_c], axis=1)
 
 
+def signed_distances(positions: np.ndarray, obstacles: ObstacleSet) -> np.ndarray:
+    """`nearest_points`' signed distances (N, M) alone, by the same operations
+    (the same bits), without the surface points: what clearance checks need,
+    at about half the cost (a planner's way checks sample hundreds of points)."""
+    if not obstacles.count:
+        return _none(positions)[1]
+    dist_b = _boxes(positions, obstacles.box_center, obstacles.box_half, surface=False)[1]
+    dist_c = _cylinders(
+        positions,
+        obstacles.cyl_center,
+        obstacles.cyl_radius,
+        obstacles.cyl_half_height,
+        surface=False,
+    )[1]
+    return np.concatenate([dist_b, dist_c], axis=1)
+
+
 def _none(x: np.ndarray):
     """No obstacles of a kind: skips a dozen array operations on empty arrays,
     a fixed cost that dominated the planner step of small swarms."""
     return np.zeros((x.shape[0], 0, 3)), np.zeros((x.shape[0], 0))
 
 
-def _boxes(x: np.ndarray, center: np.ndarray, half: np.ndarray):
+# Both solids are computed per coordinate, on (N, M) arrays: the same bits as
+# the (N, M, 3) form with its norms over the last axis, at a quarter of the
+# cost (slices and concatenations of the last axis dominated it).
+
+
+def _boxes(x: np.ndarray, center: np.ndarray, half: np.ndarray, surface: bool = True):
+    """(nearest surface points (N, B, 3), or None without `surface`; signed distances (N, B))."""
     if not len(center):
         return _none(x)
-    rel = x[:, None, :] - center[None, :, :]  # (N, B, 3)
-    clamped = np.clip(rel, -half, half)
-    outside = np.linalg.norm(rel - clamped, axis=-1)
+    rel = [x[:, None, k] - center[None, :, k] for k in range(3)]  # 3 x (N, B)
+    clamped = [np.clip(rel[k], -half[:, k], half[:, k]) for k in range(3)]
+    gap = [rel[k] - clamped[k] for k in range(3)]
+    outside = np.sqrt(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2])
     # Inside: push the point out through the nearest face.
-    depth = half - np.abs(rel)  # distance to each face pair, >= 0 inside
+    depth = [half[:, k] - np.abs(rel[k]) for k in range(3)]  # to each face pair, >= 0 inside
     inside = outside == 0.0
-    face = np.argmin(depth, axis=-1)
-    half_b = np.broadcast_to(half, rel.shape)
-    face_rel = np.take_along_axis(rel, face[..., None], -1)
-    face_half = np.take_along_axis(half_b, face[..., None], -1)
-    proj = rel.copy()
-    np.put_along_axis(proj, face[..., None], np.where(face_rel >= 0.0, face_half, -face_half), -1)
-    surface = np.where(inside[..., None], proj, clamped)
-    signed = np.where(inside, -np.min(depth, axis=-1), outside)
-    return surface + center[None, :, :], signed
+    nearest = np.minimum(np.minimum(depth[0], depth[1]), depth[2])
+    signed = np.where(inside, -nearest, outside)
+    if not surface:
+        return None, signed
+    # The first face of least depth (np.argmin's choice), moved onto the face.
+    face_x = (depth[0] <= depth[1]) & (depth[0] <= depth[2])
+    face_y = ~face_x & (depth[1] <= depth[2])
+    faces = (face_x, face_y, ~face_x & ~face_y)
+    points = []
+    for k in range(3):
+        on_face = np.where(rel[k] >= 0.0, half[:, k], -half[:, k])
+        proj = np.where(faces[k], on_face, rel[k])
+        points.append(np.where(inside, proj, clamped[k]) + center[None, :, k])
+    return np.stack(points, axis=-1), signed
 
 
-def _cylinders(x: np.ndarray, center: np.ndarray, radius: np.ndarray, half_h: np.ndarray):
+def _cylinders(
+    x: np.ndarray, center: np.ndarray, radius: np.ndarray, half_h: np.ndarray, surface: bool = True
+):
+    """(nearest surface points (N, C, 3), or None without `surface`; signed distances (N, C))."""
     if not len(center):
         return _none(x)
-    rel = x[:, None, :] - center[None, :, :]  # (N, C, 3)
-    rho = np.linalg.norm(rel[..., :2], axis=-1)
+    rx, ry, rz = (x[:, None, k] - center[None, :, k] for k in range(3))  # (N, C) each
+    rho = np.sqrt(rx * rx + ry * ry)
     # Radial unit vector; an agent exactly on the axis takes +x.
-    safe = np.where(rho > 0.0, rho, 1.0)
-    radial = np.where((rho > 0.0)[..., None], rel[..., :2] / safe[..., None], [1.0, 0.0])
+    on_axis = rho == 0.0
+    safe = np.where(on_axis, 1.0, rho)
+    ux, uy = np.where(on_axis, 1.0, rx / safe), np.where(on_axis, 0.0, ry / safe)
     rho_c = np.minimum(rho, radius)
-    z_c = np.clip(rel[..., 2], -half_h, half_h)
-    outside_pt = np.concatenate([radial * rho_c[..., None], z_c[..., None]], axis=-1)
-    outside = np.linalg.norm(rel - outside_pt, axis=-1)
+    z_c = np.clip(rz, -half_h, half_h)
+    dx, dy, dz = rx - ux * rho_c, ry - uy * rho_c, rz - z_c
+    outside = np.sqrt(dx * dx + dy * dy + dz * dz)
     inside = outside == 0.0
     side = radius - rho
-    top = half_h - rel[..., 2]
-    bottom = rel[..., 2] + half_h
-    to_side = (side <= top) & (side <= bottom)
-    side_pt = np.concatenate([radial * radius[..., None], rel[..., 2:3]], axis=-1)
-    cap_z = np.where(top <= bottom, half_h, -half_h)
-    cap_pt = np.concatenate([rel[..., :2], cap_z[..., None]], axis=-1)
-    inside_pt = np.where(to_side[..., None], side_pt, cap_pt)
-    surface = np.where(inside[..., None], inside_pt, outside_pt)
+    top = half_h - rz
+    bottom = rz + half_h
     signed = np.where(inside, -np.minimum(side, np.minimum(top, bottom)), outside)
-    return surface + center[None, :, :], signed
+    if not surface:
+        return None, signed
+    # Inside: out through the side or the nearer cap, whichever is nearer.
+    to_side = (side <= top) & (side <= bottom)
+    cap_z = np.where(top <= bottom, half_h, -half_h)
+    inside_pt = (
+        np.where(to_side, ux * radius, rx),
+        np.where(to_side, uy * radius, ry),
+        np.where(to_side, rz, cap_z),
+    )
+    outside_pt = (ux * rho_c, uy * rho_c, z_c)
+    points = [np.where(inside, inside_pt[k], outside_pt[k]) + center[None, :, k] for k in range(3)]
+    return np.stack(points, axis=-1), signed
 
 
 def push_out(

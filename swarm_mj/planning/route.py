@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from swarm_mj.planning.obstacles import ObstacleSet, nearest_points
+from swarm_mj.planning.obstacles import ObstacleSet, signed_distances
 
 # The grid's cells are this share of the clearance, and a cell is free when its
 # centre is within half a cell of the clearance: a gap twice the clearance wide
@@ -57,7 +57,7 @@ class Route:
         centres = np.stack(
             [self.lo[0] + i * cell, self.lo[1] + j * cell, np.full(i.shape, self.goal[2])], axis=-1
         ).reshape(-1, 3)
-        _, d = nearest_points(centres, obstacles)
+        d = signed_distances(centres, obstacles)
         free = d.min(axis=1, initial=np.inf) >= clearance - 0.5 * cell
         self.free = free.reshape(self.shape)
         self.distance = self._wavefront()

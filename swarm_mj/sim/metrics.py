@@ -10,7 +10,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from swarm_mj.planning.obstacles import ObstacleSet, nearest_points
+from swarm_mj.planning.obstacles import ObstacleSet, signed_distances
 
 CONVERGED = 0.01  # formation error below which a formation counts as reached
 _CHUNK = 64  # time samples per vectorised block (bounds memory for large N)
@@ -107,7 +107,7 @@ def obstacle_distance(positions: np.ndarray, obstacles: ObstacleSet) -> np.ndarr
     t, n, _ = positions.shape
     if not obstacles.count:
         return np.full((t, n), np.inf)
-    _, dist = nearest_points(positions.reshape(-1, 3), obstacles)
+    dist = signed_distances(positions.reshape(-1, 3), obstacles)
     return dist.min(axis=1).reshape(t, n)
 
 

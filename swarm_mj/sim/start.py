@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_mj.planning.obstacles import nearest_points
+from swarm_mj.planning.obstacles import signed_distances
 from swarm_mj.planning.planner import obstacle_set
 from swarm_mj.planning.topology import adjacency, is_connected, pairwise_distances
 from swarm_mj.scenario import Scenario, ScenarioError
@@ -46,7 +46,7 @@ def initial_positions(scenario: Scenario, rng: np.random.Generator, radius: floa
                 f"at swarm.comm_range = {sw.comm_range:g} m"
             )
         if obstacles.count:
-            _, dist = nearest_points(x, obstacles)
+            dist = signed_distances(x, obstacles)
             bad = np.argwhere(dist < radius)
             if bad.size:
                 a, o = bad[0]
@@ -84,7 +84,7 @@ def _dart_throw(rng, n, lo, hi, min_gap, obstacles, clearance) -> np.ndarray | N
             gaps = np.linalg.norm(cand[:, None, :] - placed[None, :i, :], axis=-1)
             ok &= gaps.min(axis=1) >= min_gap
         if obstacles.count:
-            _, dist = nearest_points(cand, obstacles)
+            dist = signed_distances(cand, obstacles)
             ok &= dist.min(axis=1) >= clearance
         hits = np.flatnonzero(ok)
         if hits.size == 0:
