@@ -107,11 +107,13 @@ def _hears_all_ahead(self, graph):
     return graph.subgraph(rank[graph.dst] <= rank[graph.src])
 
 
+# Every field of NEEDS passes with all the rules (else the test of NEEDS,
+# that it misses the bar without its rule, would hold for a field that always
+# fails), and so do these, which once stalled.
 @pytest.mark.parametrize(
     ("kind", "agents", "seed"),
-    [("wall", 8, 10), ("pillars", 8, 16), ("pillars", 8, 0), ("maze", 8, 10), ("pillars", 6, 1)]
-    + [("pillars", 16, 0), ("pillars", 16, 2), ("wall", 16, 4)]
-    + [("pillars", 6, 18), ("pillars", 16, 19)],
+    [("wall", 8, 10), ("pillars", 8, 0), ("maze", 8, 10), ("wall", 16, 4)]
+    + [need[1:] for need in NEEDS],
 )
 def test_a_file_gets_through_the_field_it_once_stalled_in(kind, agents, seed):
     m = _fly(kind, agents, seed)
