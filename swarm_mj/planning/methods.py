@@ -178,9 +178,10 @@ class Method(SwarmPlanner):
         the file holds until none is cut off). With every link, consensus
         made the file one rigid, translated copy of the trail: the agents
         held by a pillar held back those ahead of them, and the file stopped,
-        leader parked at the goal (pillars, N = 8, seed 0). Hearing the let-go, the file took on
-        their offsets from their slots at the goal, tens of metres at N = 16,
-        and flew back down the trail (pillars, N = 16, seed 0)."""
+        leader parked at the goal (pillars, N = 8, seed 0). Hearing the
+        let-go, the file took on their offsets from their slots at the goal,
+        tens of metres at N = 16, and flew back down the trail (pillars,
+        N = 16, seed 0)."""
         in_file = ~np.isnan(self.file_arc)
         let_go = ~in_file
         let_go[self.leader] = False
