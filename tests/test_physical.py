@@ -86,6 +86,32 @@ def test_the_delayed_consensus_loop_is_stable_below_its_gain_bound_only(delay):
         assert (abs(x[-1]) > 1.0) == grows, (delay, gain)
 
 
+def _closest_waypoints(result) -> float:
+    w = result.trajectory["waypoints"]
+    d = np.linalg.norm(w[:, :, None] - w[:, None], axis=-1)
+    d[:, np.arange(w.shape[1]), np.arange(w.shape[1])] = np.inf
+    return float(d.min())
+
+
+def test_a_tracking_leader_gives_way_where_a_follower_cannot_make_room(monkeypatch):
+    """tracking-sinusoidal, seed 1, PID: a new leader flies at its path through
+    a follower whose vehicle lags, so the speed bound holds the follower's
+    waypoint short of making room. The leader takes the rest, and every pair
+    of waypoints keeps the safety distance; held to its path regardless, the
+    two came to 0.31 m."""
+    from swarm_mj.planning.planner import Planner
+
+    def fly():
+        return swarm_mj.simulate("tracking-sinusoidal", model="physical", seed=1, controller="pid")
+
+    safety = load_scenario("tracking-sinusoidal").swarm.safety_distance
+    r = fly()
+    assert _closest_waypoints(r) >= safety * (1 - 1e-6)
+    assert r.metrics["leader_tracking_rmse"] < 0.10
+    monkeypatch.setattr(Planner, "_leader_gives_way", lambda self, w, on_path: on_path)
+    assert _closest_waypoints(fly()) < 0.7 * safety
+
+
 def test_the_flown_consensus_gain_is_what_the_vehicle_s_lag_allows(tmp_path):
     from models.generate import random_spec, write_vehicle
 

@@ -412,22 +412,54 @@ class Planner:
             over = topology.row_norms(step) > self.max_step * (1.0 + 1e-9)
             if over.any():
                 proposed[over] = x[over] + repulsion.clip_norm(step[over], self.max_step)
+        on_path = self._leader_on_path(target)
+        if on_path is not None:
+            # Before the filter, which holds the leader and makes the others
+            # room about the waypoint it will fly, not about its vehicle.
+            proposed[self.leader] = on_path
         safe = self._safety_filter(proposed)
         # The ground is a constraint like any obstacle: a hand-over or a sagging
         # neighbour must never steer the swarm into it.
         safe[self.active, 2] = np.maximum(safe[self.active, 2], self.min_altitude)
         nxt = x + repulsion.clip_norm(safe - x, self.max_step)
-        lead_on_path = getattr(self.method, "leader_tracks_path", False)
-        if lead_on_path and self.scenario.mission.kind == "tracking" and self.active[self.leader]:
-            # A tracking leader steps from its last waypoint, not from where its
-            # vehicle is: its waypoints are the path (within the speed bound)
-            # whatever the vehicle's lag, instead of a path slowed by it, which
-            # at the bound never catches up (identical in the ideal model, where
-            # the two coincide). Leader tracking RMSE on tracking-sinusoidal,
-            # seeds 1 and 3, PID: 0.20 and 0.17 m before, 0.07 and 0.06 after.
-            last = self.previous_waypoints[self.leader]
-            nxt[self.leader] = last + repulsion.clip_norm(target - last, self.max_step)
+        if on_path is not None:
+            nxt[self.leader] = self._leader_gives_way(nxt, on_path)
         return nxt
+
+    def _leader_gives_way(self, waypoints: np.ndarray, on_path: np.ndarray) -> np.ndarray:
+        """The tracking leader's waypoint (3,) m: on its path, unless an agent
+        it comes upon could not make it room within the speed bound (its
+        vehicle lags its waypoints, and the bound holds it to a step from
+        where its vehicle is); then the leader gives way by the rest, within
+        the speed bound from its last waypoint. In tracking-sinusoidal, seed 1,
+        PID, a new leader flew at its path through a follower: their waypoints
+        came to 0.31 m, the vehicles to 0.15 m (the safety distance 0.5)."""
+        waypoints = waypoints.copy()
+        waypoints[self.leader] = on_path
+        alone = np.zeros(self.n, dtype=bool)
+        alone[self.leader] = True
+        safety = self.scenario.swarm.safety_distance
+        moved = repulsion.separate(waypoints, safety, movable=alone, active=self.active)
+        last = self.previous_waypoints[self.leader]
+        return last + repulsion.clip_norm(moved[self.leader] - last, self.max_step)
+
+    def _leader_on_path(self, target: np.ndarray) -> np.ndarray | None:
+        """A tracking leader's next waypoint (3,) m where the method has it
+        track its path; None where it does not.
+
+        It steps from its last waypoint, not from where its vehicle is: its
+        waypoints are the path (within the speed bound) whatever the vehicle's
+        lag, instead of a path slowed by it, which at the bound never catches
+        up (identical in the ideal model, where the two coincide). Leader
+        tracking RMSE on tracking-sinusoidal, seeds 1 and 3, PID: 0.20 and
+        0.17 m before, 0.07 and 0.06 after."""
+        lead_on_path = getattr(self.method, "leader_tracks_path", False)
+        if not (
+            lead_on_path and self.scenario.mission.kind == "tracking" and self.active[self.leader]
+        ):
+            return None
+        last = self.previous_waypoints[self.leader]
+        return last + repulsion.clip_norm(target - last, self.max_step)
 
     def _is_connected(self, in_range: Graph) -> bool:
         """topology.is_connected(in_range, self.active), kept from the last
