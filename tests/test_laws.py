@@ -192,6 +192,35 @@ def test_separate_restores_the_safety_distance_and_keeps_fixed_agents_fixed():
     np.testing.assert_allclose(out[0], x[0])
 
 
+def test_the_run_on_margin_is_each_vehicle_s_stopping_distance_towards_the_other():
+    """Closed form: c delay + c^2 / (2 a) of each vehicle's speed towards the
+    other, less the room; nothing for vehicles flying side by side or apart."""
+    x = np.array([[0.0, 0, 1], [1.0, 0, 1], [0.0, 3.0, 1], [1.0, 3.0, 1]])
+    v = np.array([[1.5, 0.3, 0], [-0.5, 0, 0], [0, 1.0, 0], [0, 1.0, 0]])
+    g = topology.near_graph(x, 1.5)
+    delay, a, room = 0.2, 8.0, 0.1
+    out = repulsion.run_on_margin(g, x, v, delay, a, room)
+    margin = {(i, j): m for i, j, m in zip(g.src, g.dst, out, strict=True)}
+    head_on = (1.5 * delay + 1.5**2 / (2 * a)) + (0.5 * delay + 0.5**2 / (2 * a)) - room
+    assert margin[0, 1] == pytest.approx(head_on) and margin[1, 0] == pytest.approx(head_on)
+    assert margin[2, 3] == margin[3, 2] == 0.0  # side by side
+    out = repulsion.run_on_margin(g, x, -v, delay, a, room)  # flying apart
+    assert not np.any(out[(g.src < 2) & (g.dst < 2)])
+
+
+def test_separate_keeps_the_margin_on_top_of_the_distance_for_the_pairs_that_need_it():
+    x = np.array([[0.0, 0, 0], [0.6, 0, 0], [0.0, 2.0, 0], [0.6, 2.0, 0]])
+    movable = np.ones(4, bool)
+
+    def margin(g):
+        return np.where((g.src < 2) & (g.dst < 2), 0.3, 0.0)  # the first pair only
+
+    out = repulsion.separate(x, 0.5, movable=movable, margin=margin, margin_max=0.3)
+    assert np.linalg.norm(out[1] - out[0]) >= 0.8 - 1e-6
+    np.testing.assert_allclose(out[2:], x[2:])  # already apart: untouched
+    np.testing.assert_allclose(out[:2].mean(axis=0), x[:2].mean(axis=0))  # half each
+
+
 # ----------------------------------------------------------------- obstacles
 
 BOX = ObstacleSet(

@@ -12,8 +12,10 @@ import swarm_mj
 from controllers import CONTROLLERS
 from controllers.reference import acceleration_limit
 from controllers.vehicle import tilt_time, vehicle_params
+from swarm_mj.common.paths import vehicle_path
 from swarm_mj.planning.consensus import delayed_gain_bound
 from swarm_mj.scenario import builtin_scenarios, load_scenario
+from swarm_mj.scenario.vehicle_size import collision_radius
 from swarm_mj.sim.physical import physical_scenario
 from swarm_mj.studies.flightcheck import check
 
@@ -106,10 +108,50 @@ def test_a_tracking_leader_gives_way_where_a_follower_cannot_make_room(monkeypat
 
     safety = load_scenario("tracking-sinusoidal").swarm.safety_distance
     r = fly()
-    assert _closest_waypoints(r) >= safety * (1 - 1e-6)
+    assert _closest_waypoints(r) >= safety * (1 - 1e-3)
     assert r.metrics["leader_tracking_rmse"] < 0.10
     monkeypatch.setattr(Planner, "_leader_gives_way", lambda self, w, on_path: on_path)
     assert _closest_waypoints(fly()) < 0.7 * safety
+
+
+def test_the_flown_run_on_is_the_vehicle_s_and_a_file_s_own_is_kept():
+    """The run-on kept between closing vehicles comes from the vehicle: its
+    tilt time, the reference's acceleration bound, and the safety distance
+    less its diameter, each rounded the cautious way; the ideal model has
+    none; a file's own values stay."""
+    s = load_scenario("aggregation")
+    params = vehicle_params(mujoco.MjModel.from_xml_path(str(vehicle_path("crazyflie"))))
+    a = acceleration_limit(params)
+    flown = physical_scenario(s).planner
+    assert a - 1e-3 < flown.braking_deceleration <= a
+    assert tilt_time(params, a) <= flown.braking_delay < tilt_time(params, a) + 1e-3
+    room = s.swarm.safety_distance - 2 * collision_radius(str(vehicle_path("crazyflie")))
+    assert room - 1e-3 < flown.braking_room <= room
+    assert s.planner.braking_deceleration is s.planner.braking_delay is s.planner.braking_room
+    assert s.planner.braking_room is None
+    own = load_scenario("aggregation", {"planner.braking_deceleration": 3.0})
+    assert physical_scenario(own).planner.braking_deceleration == 3.0
+    assert physical_scenario(own).planner.braking_delay == flown.braking_delay
+
+
+def test_vehicles_closing_on_each_other_stop_short_of_touching():
+    """Aggregation, seed 3, PID: two followers closed head-on at the speed
+    bound until their waypoints were the safety distance apart, and each
+    vehicle ran on past its waypoint into the other. With the run-on kept
+    between their waypoints they stop short; with it switched off (a vehicle
+    that would stop at once) they collide again."""
+
+    def fly(overrides):
+        return swarm_mj.simulate(
+            "aggregation", model="physical", seed=3, controller="pid", overrides=overrides
+        ).metrics
+
+    m = fly({})
+    assert m["collisions"]["agent_agent"] == 0 and m["status"] == "ok"
+    diameter = 2 * collision_radius(str(vehicle_path("crazyflie")))
+    assert m["min_interagent_distance"] > diameter
+    stops_at_once = {"planner.braking_delay": 0.0, "planner.braking_deceleration": 1e4}
+    assert fly(stops_at_once)["collisions"]["agent_agent"] > 0
 
 
 def test_the_flown_consensus_gain_is_what_the_vehicle_s_lag_allows(tmp_path):

@@ -113,6 +113,14 @@ class Planner:
         self.min_altitude = (
             scenario.swarm.safety_distance if pl.min_altitude is None else pl.min_altitude
         )
+        # How far vehicles closing on each other run on past their waypoints:
+        # (delay s, deceleration m/s^2, the room for it m: the safety distance
+        # less a vehicle's diameter); None: not at all (integrators).
+        self.braking = (
+            None
+            if pl.braking_deceleration is None
+            else (pl.braking_delay or 0.0, pl.braking_deceleration, pl.braking_room or 0.0)
+        )
         self.slots = pattern_offsets(
             sw.formation,
             self.n,
@@ -369,7 +377,7 @@ class Planner:
         k = self.iteration
         obs, x, target, in_range, adj, delivered = self._open
         self._open = None
-        nxt = self._guard(x, np.asarray(proposed, dtype=float), target)
+        nxt = self._guard(x, np.asarray(proposed, dtype=float), target, obs.velocities)
         self.previous = x.copy()
         self.previous_waypoints = nxt.copy()
         self.iteration += 1
@@ -398,7 +406,9 @@ class Planner:
         except Exception as exc:  # noqa: BLE001 - the user's code: the run reports it
             raise StepError(self.method_name, obs.iteration, exc) from exc
 
-    def _guard(self, x: np.ndarray, proposed: np.ndarray, target: np.ndarray) -> np.ndarray:
+    def _guard(
+        self, x: np.ndarray, proposed: np.ndarray, target: np.ndarray, v: np.ndarray
+    ) -> np.ndarray:
         """The waypoints as flown, whatever the method proposed: lost agents stay,
         each waypoint within the speed bound, then the safety filter, the
         altitude floor and the speed bound again (the filter may push an agent
@@ -417,7 +427,7 @@ class Planner:
             # Before the filter, which holds the leader and makes the others
             # room about the waypoint it will fly, not about its vehicle.
             proposed[self.leader] = on_path
-        safe = self._safety_filter(proposed)
+        safe = self._safety_filter(proposed, x, v)
         # The ground is a constraint like any obstacle: a hand-over or a sagging
         # neighbour must never steer the swarm into it.
         safe[self.active, 2] = np.maximum(safe[self.active, 2], self.min_altitude)
@@ -487,7 +497,7 @@ class Planner:
             return topology.drop_links(in_range, faults.link_drop_probability, self.link_rng)
         return in_range
 
-    def _safety_filter(self, x: np.ndarray) -> np.ndarray:
+    def _safety_filter(self, x: np.ndarray, at: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Keep waypoints at least the safety distance from obstacles and each other.
 
         A leader holding a path or point (formation, tracking, aggregation) is
@@ -500,9 +510,21 @@ class Planner:
         if self.scenario.mission.kind != "goal":
             movable[self.leader] = False  # it holds its path or point; the others make room
         safety = self.scenario.swarm.safety_distance
+        margin, margin_max = None, 0.0
+        if self.braking is not None:
+            delay, deceleration, room = self.braking
+            fastest = float(topology.row_norms(v[self.active]).max(initial=0.0))
+            run_on = repulsion.stopping_distance(fastest, delay, deceleration)
+            margin_max = max(2.0 * run_on - room, 0.0)
+
+            def margin(g: Graph) -> np.ndarray:
+                return repulsion.run_on_margin(g, at, v, delay, deceleration, room)
+
         # Alternate: pushing an agent out of an obstacle can push it into another agent.
         for _ in range(_FILTER_ROUNDS):
-            x = repulsion.separate(x, safety, movable=movable, active=self.active)
+            x = repulsion.separate(
+                x, safety, movable=movable, active=self.active, margin=margin, margin_max=margin_max
+            )
             if not self.obstacles.count:
                 break
             x = push_out(x, self.obstacles, safety, movable)

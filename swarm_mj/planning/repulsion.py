@@ -11,6 +11,8 @@ repulsion range eps_r. `gain` (m^3) turns f (1/m^2) into a step in metres.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from swarm_mj.planning.newton import edge_units, newton_direction
@@ -138,12 +140,16 @@ def separate(
     movable: np.ndarray,
     active: np.ndarray | None = None,
     passes: int = 30,
+    margin: Callable[[Graph], np.ndarray] | None = None,
+    margin_max: float = 0.0,
 ) -> np.ndarray:
     """Safety filter: move pairs closer than `min_distance` (m) apart, (N, 3).
 
     Each pass moves both agents of a violating pair away from each other by
     half the deficit (the whole deficit if the other one may not move). A few
     Jacobi passes resolve the small overlaps that repulsion leaves.
+    `margin(g)`: a distance (m) per edge of g to keep on top, at most
+    `margin_max` (`run_on_margin`: what moving vehicles run on).
     """
     x = positions.copy()
     n = x.shape[0]
@@ -152,10 +158,11 @@ def separate(
     # Aim a hair (0.01%) beyond the distance: Jacobi passes in a jam approach
     # their target from below, so this keeps the result at or above it.
     goal = min_distance * (1.0 + 1e-4)
+    widest = goal + margin_max
     # Mostly no pair is too close. For a small swarm one dense candidate search
     # at the distance itself settles that for less than a pass costs (for a
     # large one, a second tree query whenever some pair is close would not).
-    if n < DENSE_BELOW and not near_graph(x, goal).src.size:
+    if n < DENSE_BELOW and not near_graph(x, widest).src.size:
         return x
     # Candidate pairs within goal + skin of where they were found (a Verlet
     # list): they hold every pair within goal until some agent has moved half
@@ -164,14 +171,15 @@ def separate(
     found_at = None
     for _ in range(passes):
         if found_at is None or row_norms(x - found_at).max(initial=0.0) > skin / 2:
-            g = near_graph(x, goal + skin)
+            g = near_graph(x, widest + skin)
             if active is not None:
                 g = g.subgraph(active[g.src] & active[g.dst])
             share = None  # found when first needed: mostly nothing is too close
             found_at = x.copy()
+            edge_goal = goal if margin is None else goal + margin(g)
         diff = x[g.src] - x[g.dst]
         dist = row_norms(diff)
-        deficit = np.where(dist < goal, goal - dist, 0.0)
+        deficit = np.where(dist < edge_goal, edge_goal - dist, 0.0)
         if not np.count_nonzero(deficit):  # (cheaper than .any() on tiny arrays)
             break
         if share is None:
@@ -181,3 +189,30 @@ def separate(
         # A 1% overshoot ends the passes instead of creeping up on the distance.
         x += g.sum((1.01 * deficit * share)[:, None] * unit)
     return x
+
+
+def stopping_distance(speed, delay: float, deceleration: float):
+    """m: how far a vehicle at `speed` (m/s) goes on before it stops, if it
+    answers after `delay` (s) and then brakes at `deceleration` (m/s^2)."""
+    return speed * delay + speed * speed / (2.0 * deceleration)
+
+
+def run_on_margin(
+    g: Graph, x: np.ndarray, v: np.ndarray, delay: float, deceleration: float, room: float
+) -> np.ndarray:
+    """m per edge of g: how much further apart than the safety distance the
+    two vehicles' waypoints must be, so that the vehicles at x (N, 3) m,
+    flying at v (N, 3) m/s (measured), stop short of touching: each one's
+    `stopping_distance` at its speed towards the other, less the `room` the
+    safety distance leaves them for it (the safety distance less a vehicle's
+    diameter). An integrator stops at its waypoint; a vehicle runs on past
+    it, and two that closed head-on at the speed bound until their waypoints
+    were the safety distance apart flew into each other."""
+    diff = x[g.dst] - x[g.src]
+    unit = diff / np.maximum(row_norms(diff), 1e-12)[:, None]
+    towards = np.maximum(np.einsum("ek,ek->e", v[g.src], unit), 0.0)
+    back = np.maximum(-np.einsum("ek,ek->e", v[g.dst], unit), 0.0)
+    run_on = stopping_distance(towards, delay, deceleration) + stopping_distance(
+        back, delay, deceleration
+    )
+    return np.maximum(run_on - room, 0.0)

@@ -367,6 +367,31 @@ class PlannerSpec:
     min_altitude: float | None = real(
         None, lo=0.0, hi=1e5, unit="m", doc="waypoints never lower (default: safety_distance)"
     )
+    braking_deceleration: float | None = real(
+        None,
+        positive=True,
+        hi=1e4,
+        unit="m/s^2",
+        doc="vehicles closing on each other run on past their waypoints, braking at this: "
+        "their waypoints are kept that much further apart (unset: no run-on, as for "
+        "integrators; physical model: the reference's acceleration bound)",
+    )
+    braking_delay: float | None = real(
+        None,
+        lo=0.0,
+        hi=100.0,
+        unit="s",
+        doc="how long a vehicle flies on at its speed before it brakes (default: 0; physical "
+        "model: its tilt time)",
+    )
+    braking_room: float | None = real(
+        None,
+        lo=0.0,
+        hi=1e4,
+        unit="m",
+        doc="run-on the safety distance already leaves a closing pair (default: 0; physical "
+        "model: safety_distance less the vehicle's diameter)",
+    )
     feedforward: float = real(
         0.5,
         lo=0.0,

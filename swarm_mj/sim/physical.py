@@ -30,6 +30,7 @@ from swarm_mj.planning.interface import Observation
 from swarm_mj.planning.methods import METHODS
 from swarm_mj.planning.planner import PlannerStep, speed_bound
 from swarm_mj.scenario import Scenario, ScenarioError
+from swarm_mj.scenario.vehicle_size import vehicle_radius
 from swarm_mj.sim.contacts import ContactCounter
 from swarm_mj.sim.faults import Sensor, Wind
 from swarm_mj.sim.kernels import FLIPPED, OK, UNSTABLE, FlightLoop
@@ -59,6 +60,22 @@ def physical_defaults(scenario: Scenario) -> dict[str, float]:
     out = {}
     if speed_bound(scenario) is None:
         out["max_speed"] = DEFAULT_MAX_SPEED
+    # Vehicles closing on each other run on past their waypoints: at speed c
+    # about c tilt_time + c^2 / (2 a), a the reference's acceleration bound
+    # (swarm_mj/planning/repulsion.py, run_on_margin). Rounded to 0.001 the
+    # cautious way (values a scenario file can repeat).
+    if pl.braking_deceleration is None or pl.braking_delay is None:
+        params = vehicle_of(scenario)
+        deceleration = acceleration_limit(params)
+        if pl.braking_deceleration is None:
+            out["braking_deceleration"] = math.floor(deceleration * 1e3) / 1e3
+        if pl.braking_delay is None:
+            out["braking_delay"] = math.ceil(tilt_time(params, deceleration) * 1e3) / 1e3
+    if pl.braking_room is None:
+        diameter = 2.0 * vehicle_radius(scenario.swarm.vehicle, scenario.source)
+        out["braking_room"] = max(
+            math.floor((scenario.swarm.safety_distance - diameter) * 1e3) / 1e3, 0.0
+        )
     # The method's step for vehicles fed their measured positions (the
     # consensus gain 0.7: see swarm_mj/planning/methods.py); a user's planner
     # does not read planner.step.
