@@ -88,10 +88,14 @@ def test_the_delayed_consensus_loop_is_stable_below_its_gain_bound_only(delay):
         assert (abs(x[-1]) > 1.0) == grows, (delay, gain)
 
 
-def _closest_waypoints(result) -> float:
+def _closest_waypoints(result, to_leader=False) -> float:
+    """m: the closest two waypoints of an iteration came (one of them the
+    leader's, with to_leader)."""
     w = result.trajectory["waypoints"]
     d = np.linalg.norm(w[:, :, None] - w[:, None], axis=-1)
     d[:, np.arange(w.shape[1]), np.arange(w.shape[1])] = np.inf
+    if to_leader:
+        d = d[np.arange(len(w)), result.trajectory["leader"][: len(w)]]
     return float(d.min())
 
 
@@ -110,8 +114,26 @@ def test_a_tracking_leader_gives_way_where_a_follower_cannot_make_room(monkeypat
     r = fly()
     assert _closest_waypoints(r) >= safety * (1 - 1e-3)
     assert r.metrics["leader_tracking_rmse"] < 0.10
-    monkeypatch.setattr(Planner, "_leader_gives_way", lambda self, w, on_path: on_path)
+    monkeypatch.setattr(Planner, "_leader_gives_way", lambda self, w, *_: w[self.leader])
     assert _closest_waypoints(fly()) < 0.7 * safety
+
+
+def test_a_leader_flying_to_its_point_gives_way_to_a_follower_it_meets(monkeypatch):
+    """aggregation, seed 11, SE(3): the leader, flying to its point at 1 m/s
+    and held there by the safety filter, met a follower head-on that could
+    not make it room within the speed bound; their waypoints came to 0.28 m
+    and the vehicles collided. Where the leader gives way they do not."""
+    from swarm_mj.planning.planner import Planner
+
+    def fly():
+        return swarm_mj.simulate("aggregation", model="physical", seed=11, controller="se3")
+
+    r = fly()
+    assert r.metrics["collisions"]["agent_agent"] == 0
+    safety = load_scenario("aggregation").swarm.safety_distance
+    assert _closest_waypoints(r, to_leader=True) >= safety * 0.999
+    monkeypatch.setattr(Planner, "_leader_gives_way", lambda self, w, *_: w[self.leader])
+    assert fly().metrics["collisions"]["agent_agent"] > 0
 
 
 def test_the_flown_run_on_is_the_vehicle_s_and_a_file_s_own_is_kept():

@@ -433,25 +433,38 @@ class Planner:
         safe[self.active, 2] = np.maximum(safe[self.active, 2], self.min_altitude)
         nxt = x + repulsion.clip_norm(safe - x, self.max_step)
         if on_path is not None:
-            nxt[self.leader] = self._leader_gives_way(nxt, on_path)
+            nxt[self.leader] = on_path
+        if self.scenario.mission.kind != "goal" and self.active[self.leader]:
+            base = x if on_path is None else self.previous_waypoints
+            nxt[self.leader] = self._leader_gives_way(nxt, base[self.leader], x, v)
         return nxt
 
-    def _leader_gives_way(self, waypoints: np.ndarray, on_path: np.ndarray) -> np.ndarray:
-        """The tracking leader's waypoint (3,) m: on its path, unless an agent
-        it comes upon could not make it room within the speed bound (its
-        vehicle lags its waypoints, and the bound holds it to a step from
-        where its vehicle is); then the leader gives way by the rest, within
-        the speed bound from its last waypoint. In tracking-sinusoidal, seed 1,
-        PID, a new leader flew at its path through a follower: their waypoints
-        came to 0.31 m, the vehicles to 0.15 m (the safety distance 0.5)."""
-        waypoints = waypoints.copy()
-        waypoints[self.leader] = on_path
+    def _leader_gives_way(
+        self, waypoints: np.ndarray, base: np.ndarray, at: np.ndarray, v: np.ndarray
+    ) -> np.ndarray:
+        """The waypoint (3,) m of a leader that holds its path or point: as it
+        is in `waypoints`, unless an agent could not make it room within the
+        speed bound (its vehicle lags its waypoints, and the bound holds it to
+        a step from where its vehicle is); then the leader gives way by the
+        rest (the safety filter with it alone movable), within the speed bound
+        from `base`, where its step starts. In tracking-sinusoidal, seed 1,
+        PID, a new leader flew at its path through a follower: their
+        waypoints came to 0.31 m, the vehicles to 0.15 m; in aggregation,
+        seed 11, SE(3), a leader flying to its point at 1 m/s met a follower
+        head-on: waypoints 0.28 m, a collision (the safety distance 0.5)."""
+        lead = waypoints[self.leader]
+        others = self.active.copy()
+        others[self.leader] = False
+        gaps = topology.row_norms(waypoints[others] - lead)
+        # Short by more than the filter's rounding (a follower that could make
+        # room did, to within 1e-4 of the distance).
+        if not np.any(gaps < self.scenario.swarm.safety_distance * (1.0 - 1e-3)):
+            return lead
         alone = np.zeros(self.n, dtype=bool)
         alone[self.leader] = True
-        safety = self.scenario.swarm.safety_distance
-        moved = repulsion.separate(waypoints, safety, movable=alone, active=self.active)
-        last = self.previous_waypoints[self.leader]
-        return last + repulsion.clip_norm(moved[self.leader] - last, self.max_step)
+        moved = self._safety_filter(waypoints, at, v, movable=alone)[self.leader]
+        moved[2] = max(moved[2], self.min_altitude)
+        return base + repulsion.clip_norm(moved - base, self.max_step)
 
     def _leader_on_path(self, target: np.ndarray) -> np.ndarray | None:
         """A tracking leader's next waypoint (3,) m where the method has it
@@ -497,18 +510,24 @@ class Planner:
             return topology.drop_links(in_range, faults.link_drop_probability, self.link_rng)
         return in_range
 
-    def _safety_filter(self, x: np.ndarray, at: np.ndarray, v: np.ndarray) -> np.ndarray:
+    def _safety_filter(
+        self, x: np.ndarray, at: np.ndarray, v: np.ndarray, movable: np.ndarray | None = None
+    ) -> np.ndarray:
         """Keep waypoints at least the safety distance from obstacles and each other.
 
         A leader holding a path or point (formation, tracking, aggregation) is
         not moved and the others make room; a goal-seeking leader, which flies
         its own way round obstacles, gives way like everyone else. The speed
         bound still applies afterwards, so in a squeeze the distance can fall
-        a little short (the metrics report it).
+        a little short (the metrics report it), and a leader that holds its
+        way gives way by what the others could not (`_leader_gives_way`).
+        x: the waypoints (N, 3) m; at, v: the vehicles' positions (N, 3) m and
+        velocities (N, 3) m/s; movable: who may move (default: as above).
         """
-        movable = self.active.copy()
-        if self.scenario.mission.kind != "goal":
-            movable[self.leader] = False  # it holds its path or point; the others make room
+        if movable is None:
+            movable = self.active.copy()
+            if self.scenario.mission.kind != "goal":
+                movable[self.leader] = False  # it holds its path or point; the others make room
         safety = self.scenario.swarm.safety_distance
         margin, margin_max = None, 0.0
         if self.braking is not None:
