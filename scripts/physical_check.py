@@ -2,7 +2,9 @@
 checked against the physical layer's acceptance criteria (see
 swarm_mj/studies/flightcheck.py: no contacts, formation error after convergence below
 0.05, sinusoid leader RMSE below 0.10 m, goals reached, at most 5% of samples
-more than 0.15 m from the reference). Exits 1 if any run fails.
+more than 0.15 m from the reference). Exits 1 if any run fails. Columns
+beside the criteria: `clear`, the closest an agent came to an obstacle's
+surface, and `gap`, the closest two agents came (centres, m).
 
     python scripts/physical_check.py                       # all scenarios, lqr and pid
     python scripts/physical_check.py --controllers pid --scenarios corridor --json
@@ -40,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     header = (
         f"{'scenario':20s} {'ctrl':4s} {'status':8s} {'cont':>4s} {'form':>6s} {'leader':>6s} "
-        f"{'track':>6s} {'far':>6s} {'goal':>5s} {'clear':>6s} {'wall':>6s}  failed"
+        f"{'track':>6s} {'far':>6s} {'goal':>5s} {'clear':>6s} {'gap':>6s} {'wall':>6s}  failed"
     )
     if not args.json:
         print(header)
@@ -58,7 +60,8 @@ def main(argv: list[str] | None = None) -> int:
                     f"{_fmt(row['formation_error_late'], '6.3f')} "
                     f"{_fmt(row['leader_tracking_rmse'], '6.3f')} {row['tracking_rmse']:6.3f} "
                     f"{row['far_from_reference_share']:6.1%} {_fmt(row['goal_reached'], '>5')} "
-                    f"{_fmt(row['min_obstacle_clearance'], '6.3f')} {row['wall_s']:5.1f}s  "
+                    f"{_fmt(row['min_obstacle_clearance'], '6.3f')} "
+                    f"{_fmt(row['min_interagent_distance'], '6.3f')} {row['wall_s']:5.1f}s  "
                     f"{','.join(row['failed']) or '-'}",
                     flush=True,
                 )

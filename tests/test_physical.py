@@ -149,8 +149,8 @@ def test_the_flown_run_on_is_the_vehicle_s_and_a_file_s_own_is_kept():
     assert tilt_time(params, a) <= flown.braking_delay < tilt_time(params, a) + 1e-3
     room = s.swarm.safety_distance - 2 * collision_radius(str(vehicle_path("crazyflie")))
     assert room - 1e-3 < flown.braking_room <= room
-    assert s.planner.braking_deceleration is s.planner.braking_delay is s.planner.braking_room
-    assert s.planner.braking_room is None
+    ideal = s.planner
+    assert (ideal.braking_deceleration, ideal.braking_delay, ideal.braking_room) == (None,) * 3
     own = load_scenario("aggregation", {"planner.braking_deceleration": 3.0})
     assert physical_scenario(own).planner.braking_deceleration == 3.0
     assert physical_scenario(own).planner.braking_delay == flown.braking_delay

@@ -73,6 +73,7 @@ def evaluate(m: dict) -> dict:
         "far_from_reference_share": m["far_from_reference_share"],
         "goal_reached": m.get("goal_reached"),
         "min_obstacle_clearance": m.get("min_obstacle_clearance"),
+        "min_interagent_distance": m.get("min_interagent_distance"),
     }
     if m.get("formation_error") is not None:
         err = np.asarray(m["formation_error"])
