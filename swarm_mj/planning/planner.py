@@ -412,7 +412,8 @@ class Planner:
         """The waypoints as flown, whatever the method proposed: lost agents stay,
         each waypoint within the speed bound, then the safety filter, the
         altitude floor and the speed bound again (the filter may push an agent
-        further)."""
+        further), and a leader that holds its way gives way where the others
+        could not make it room. v: the vehicles' velocities (N, 3) m/s."""
         proposed = proposed.copy()
         proposed[~self.active] = x[~self.active]  # a lost vehicle no longer follows the plan
         if self.max_step is not None:
@@ -455,10 +456,13 @@ class Planner:
         lead = waypoints[self.leader]
         others = self.active.copy()
         others[self.leader] = False
-        gaps = topology.row_norms(waypoints[others] - lead)
+        dst = np.flatnonzero(others)
+        to_others = Graph(self.n, np.full(dst.size, self.leader), dst)
+        margin, _ = self._run_on_margin(at, v)
+        need = self.scenario.swarm.safety_distance + (0.0 if margin is None else margin(to_others))
         # Short by more than the filter's rounding (a follower that could make
         # room did, to within 1e-4 of the distance).
-        if not np.any(gaps < self.scenario.swarm.safety_distance * (1.0 - 1e-3)):
+        if not np.any(topology.row_norms(waypoints[dst] - lead) < need * (1.0 - 1e-3)):
             return lead
         alone = np.zeros(self.n, dtype=bool)
         alone[self.leader] = True
@@ -529,16 +533,7 @@ class Planner:
             if self.scenario.mission.kind != "goal":
                 movable[self.leader] = False  # it holds its path or point; the others make room
         safety = self.scenario.swarm.safety_distance
-        margin, margin_max = None, 0.0
-        if self.braking is not None:
-            delay, deceleration, room = self.braking
-            fastest = float(topology.row_norms(v[self.active]).max(initial=0.0))
-            run_on = repulsion.stopping_distance(fastest, delay, deceleration)
-            margin_max = max(2.0 * run_on - room, 0.0)
-
-            def margin(g: Graph) -> np.ndarray:
-                return repulsion.run_on_margin(g, at, v, delay, deceleration, room)
-
+        margin, margin_max = self._run_on_margin(at, v)
         # Alternate: pushing an agent out of an obstacle can push it into another agent.
         for _ in range(_FILTER_ROUNDS):
             x = repulsion.separate(
@@ -548,6 +543,22 @@ class Planner:
                 break
             x = push_out(x, self.obstacles, safety, movable)
         return x
+
+    def _run_on_margin(self, at: np.ndarray, v: np.ndarray):
+        """(margin, margin_max) for `repulsion.separate`: per edge, what the
+        vehicles at `at` (N, 3) m flying at `v` (N, 3) m/s run on past their
+        waypoints towards each other (`repulsion.run_on_margin`), and its
+        bound; (None, 0.0) where the scenario has no run-on (integrators)."""
+        if self.braking is None:
+            return None, 0.0
+        delay, deceleration, room = self.braking
+        fastest = float(topology.row_norms(v[self.active]).max(initial=0.0))
+        run_on = repulsion.stopping_distance(fastest, delay, deceleration)
+
+        def margin(g: Graph) -> np.ndarray:
+            return repulsion.run_on_margin(g, at, v, delay, deceleration, room)
+
+        return margin, max(2.0 * run_on - room, 0.0)
 
     def _repulsion(
         self,
