@@ -29,6 +29,7 @@ v[k+1] = v[k] + dt a[k+1].
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +45,16 @@ compiled, inlined = decorators(__file__)
 # loop with it (formation error after convergence 0.06 instead of 0.003 on
 # formation-snake, see README).
 REFERENCE_AUTHORITY = 0.8
+
+# The tracking filter's bandwidth times the square of the vehicle's tilt time
+# (s), at most: a filter faster than the vehicle can tilt asks for
+# accelerations it cannot follow yet, and the error a vehicle builds behind a
+# change of the reference's acceleration grows with the square of its tilt
+# time (about da T^2 / 2 for a change faster than T). Calibrated on the
+# Crazyflie (T = 0.174 s), whose filter of 2 / period (20 rad/s) was measured
+# best (README): it keeps that, and so does every vehicle that tilts as fast.
+# Measured on the heaviest generated vehicles: docs/physical.md, "Tracking filter".
+TILT_SQUARED_BANDWIDTH = 0.61
 
 # Per vehicle: the reference now (position, velocity, acceleration) and the
 # path's Hermite segment (p0, v0) -> (p1, v1).
@@ -92,6 +103,17 @@ class ReferenceGains:
     @classmethod
     def for_bandwidth(cls, w: float) -> ReferenceGains:
         return cls(w / 3.0, w, 3.0 * w)
+
+
+def reference_bandwidth(period: float, params) -> float:
+    """rad/s: w of the tracking filter for a vehicle fed waypoints `period`
+    (s) apart: 2 / period, or TILT_SQUARED_BANDWIDTH over the square of the
+    vehicle's tilt time to the reference's acceleration bound where that is
+    slower (from the compiled model: `controllers.vehicle.tilt_time`)."""
+    from controllers.vehicle import tilt_time
+
+    tilt = tilt_time(params, acceleration_limit(params))
+    return min(2.0 / period, TILT_SQUARED_BANDWIDTH / tilt**2)
 
 
 def fill_constants(
@@ -233,10 +255,11 @@ class ReferenceGenerator:
       dt: s, the step of `step()` (the physics step).
       max_speed: m/s, bound on the reference speed (None: none).
       max_acceleration: m/s^2, bound on the reference acceleration (None: none).
-      bandwidth: rad/s, w of the tracking filter; default 2 / period. Slower
-        filters lag the waypoints, which the planner's closed loop pays for
-        (measured on the paper scenarios: see README); faster ones pass the
-        path's transients on to the vehicle.
+      bandwidth: rad/s, w of the tracking filter; default 2 / period (the
+        flight loop flies `reference_bandwidth`, slower for a vehicle that
+        tilts slowly). Slower filters lag the waypoints, which the planner's
+        closed loop pays for (measured on the paper scenarios: see README);
+        faster ones pass the path's transients on to the vehicle.
 
     The state lives in `state` (N,), a structured array of `STATE`, and the
     constants in `constants` (1,) of `CONSTANTS`; `step` and `new_waypoint`
@@ -297,3 +320,30 @@ class ReferenceGenerator:
         self._t += self.dt
         _steps(self.state, self.constants, self._t)
         return self.position, self.velocity, self.acceleration
+
+
+def sampled_response(period: float, dt: float, bandwidth: float, omega: np.ndarray) -> np.ndarray:
+    """The tracking filter's frequency response (complex, like `omega`, in rad
+    per period) from the waypoints to where its reference is as each next
+    waypoint arrives, within its bounds (linear there): the transform of its
+    impulse response (`impulse_response`). One for an integrator that
+    reaches each waypoint."""
+    impulse = np.array(impulse_response(period, dt, bandwidth))
+    omega = np.asarray(omega, dtype=float)
+    return np.exp(-1j * np.outer(omega, np.arange(len(impulse)))) @ impulse
+
+
+@functools.lru_cache(maxsize=64)
+def impulse_response(period: float, dt: float, bandwidth: float) -> tuple[float, ...]:
+    """Where the tracking filter's reference is as each waypoint arrives, for a
+    waypoint of 1 followed by zeros (within its bounds, so linear), flown by
+    the compiled law over 64 periods (its poles at -w leave e^(-64 w period)
+    of it)."""
+    ref = ReferenceGenerator(np.zeros((1, 3)), period, dt, bandwidth=bandwidth)
+    out = []
+    for k in range(64):
+        ref.new_waypoint(np.array([[1.0 if k == 0 else 0.0, 0.0, 0.0]]))
+        for _ in range(round(period / dt)):
+            ref.step()
+        out.append(float(ref.state["ref_p"][0, 0]))
+    return tuple(out)

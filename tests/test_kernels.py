@@ -17,7 +17,7 @@ import pytest
 import swarm_mj
 from controllers import CONTROLLERS, UnknownController, compiled, lqr, pid, se3
 from controllers.lqr import design_lqr, integrate_position_error
-from controllers.reference import ReferenceGenerator, acceleration_limit
+from controllers.reference import ReferenceGenerator, acceleration_limit, reference_bandwidth
 from controllers.rows import clip_rows
 from controllers.vehicle import vehicle_params
 from swarm_mj.common.paths import vehicle_path
@@ -72,7 +72,7 @@ def test_the_compiled_step_composes_the_laws_as_the_numpy_api_does(vehicle, cont
     amax = acceleration_limit(params)
 
     control = make_controller(controller, model, N, dt)
-    ref = ReferenceGenerator(start, PERIOD, dt, 1.5, amax)
+    ref = ReferenceGenerator(start, PERIOD, dt, 1.5, amax, reference_bandwidth(PERIOD, params))
     rotors = RotorForces(params, adr[:, 2], adr[:, 0], dt)
     rotors.efficiency = np.ones((N, 4))
     rotors.efficiency[2, 1] = 0.6

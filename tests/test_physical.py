@@ -10,13 +10,18 @@ import pytest
 
 import swarm_mj
 from controllers import CONTROLLERS
-from controllers.reference import acceleration_limit
+from controllers.reference import (
+    ReferenceGenerator,
+    acceleration_limit,
+    reference_bandwidth,
+    sampled_response,
+)
 from controllers.vehicle import tilt_time, vehicle_params
 from swarm_mj.common.paths import vehicle_path
 from swarm_mj.planning.consensus import delayed_gain_bound
 from swarm_mj.scenario import builtin_scenarios, load_scenario
 from swarm_mj.scenario.vehicle_size import collision_radius
-from swarm_mj.sim.physical import physical_scenario
+from swarm_mj.sim.physical import lagged_feedforward, physical_scenario
 from swarm_mj.studies.flightcheck import check
 
 
@@ -86,6 +91,42 @@ def test_the_delayed_consensus_loop_is_stable_below_its_gain_bound_only(delay):
         for _ in range(3000):
             x.append(x[-1] - gain * x[-1 - delay])
         assert (abs(x[-1]) > 1.0) == grows, (delay, gain)
+
+
+def test_the_gain_bound_through_a_response_of_one_or_a_delay_is_the_closed_form():
+    one = delayed_gain_bound(1.74, lambda omega: np.ones_like(omega, dtype=complex))
+    assert one == pytest.approx(delayed_gain_bound(1.74), rel=1e-6)
+    late = delayed_gain_bound(0.5, lambda omega: np.exp(-1.5j * omega))
+    assert late == pytest.approx(delayed_gain_bound(2.0), rel=1e-6)
+
+
+@pytest.mark.parametrize("bandwidth, delay", [(20.0, 0), (20.0, 1), (9.7, 1), (14.3, 2), (7.0, 3)])
+def test_the_consensus_loop_through_the_tracking_filter_is_stable_below_its_bound_only(
+    bandwidth, delay
+):
+    # The loop the planner closes on its vehicles: waypoints x(k+1) = x(k) - g y,
+    # y where the compiled tracking filter's reference is `delay` periods late.
+    # Its bound is not the closed form (the filter adds lead near the planner's
+    # Nyquist frequency and gain near w).
+    period, dt = 0.1, 0.002
+
+    def response(omega):
+        return sampled_response(period, dt, bandwidth, omega)
+
+    bound = delayed_gain_bound(delay, response)
+    gains = bound * np.array([0.98, 1.02])
+    ref = ReferenceGenerator(np.zeros((2, 3)), period, dt, bandwidth=bandwidth)
+    x = np.zeros((2, 3))
+    x[:, 0] = 1.0
+    seen = [ref.position] * (delay + 1)
+    for _ in range(400):
+        x = x - gains[:, None] * seen[-1 - delay]
+        ref.new_waypoint(x)
+        for _ in range(round(period / dt)):
+            ref.step()
+        seen.append(ref.position)
+    late = np.abs(np.array(seen[-50:])[:, :, 0]).max(axis=0)
+    assert late[0] < 0.5 and late[1] > 1.0, (bound, late)  # from 1
 
 
 def _closest_waypoints(result, to_leader=False) -> float:
@@ -284,6 +325,38 @@ def test_the_heavier_vehicle_flies_the_swarm_with_the_same_code(controller):
     )
     m = m.metrics
     assert m["vehicle_radius"] > 0.2  # it really is the 1 kg vehicle
+
+
+def test_the_feedforward_scales_with_the_vehicle_s_tracking_filter():
+    crazyflie = load_scenario("formation-square")
+    heavy = load_scenario("formation-square", overrides=["swarm.vehicle=research_quad"])
+    assert lagged_feedforward(crazyflie) == 0.5  # its filter is the planner's pace
+    params = vehicle_params(mujoco.MjModel.from_xml_path(str(vehicle_path("research_quad"))))
+    share = reference_bandwidth(0.1, params) * 0.1 / 2.0
+    assert share < 0.5
+    assert lagged_feedforward(heavy) == pytest.approx(0.5 * share, abs=1e-3)
+    assert physical_scenario(heavy).planner.feedforward == lagged_feedforward(heavy)
+    # The scenario's own value is flown as it is.
+    own = load_scenario(
+        "formation-square", overrides=["swarm.vehicle=research_quad", "planner.feedforward=0.4"]
+    )
+    assert physical_scenario(own).planner.feedforward == 0.4
+
+
+def test_a_slow_vehicle_s_formed_swarm_holds_still_with_the_scaled_feedforward():
+    # research_quad (filter 9.2 rad/s), PID: at the full share of 0.5 the
+    # formed swarm kept moving (0.38 m/s mean speed over its last 10 s).
+    over = ["iterations=300", "swarm.vehicle=research_quad", "swarm.safety_distance=0.8"]
+
+    def late_speed(extra):
+        r = swarm_mj.simulate(
+            "formation-square", "physical", controller="pid", overrides=over + extra
+        )
+        p = r.trajectory["positions"]
+        return float(np.linalg.norm(np.diff(p[200:], axis=0), axis=-1).mean() / 0.1)
+
+    assert late_speed([]) < 0.02
+    assert late_speed(["planner.feedforward=0.5"]) > 0.1
 
 
 def test_a_lost_leader_falls_and_its_ground_contact_is_counted():

@@ -78,3 +78,31 @@ def test_acceleration_limit_comes_from_the_model():
     cf = load_vehicle(vehicle_path("crazyflie"))
     up = cf.thrust_max.sum() / cf.mass - cf.gravity  # thrust-to-weight ~2: about g
     assert acceleration_limit(cf) == pytest.approx(REFERENCE_AUTHORITY * min(cf.gravity, up))
+
+
+def test_the_filter_is_no_faster_than_the_vehicle_can_tilt(tmp_path):
+    """w = min(2 / period, TILT_SQUARED_BANDWIDTH / tilt time^2): the Crazyflie
+    keeps the planner's pace, a slow heavy vehicle gets a filter as slower as
+    the square of its tilt time, a slow planner its own pace."""
+    import mujoco
+
+    from controllers.reference import (
+        TILT_SQUARED_BANDWIDTH,
+        acceleration_limit,
+        reference_bandwidth,
+    )
+    from controllers.vehicle import tilt_time, vehicle_params
+    from models.generate import random_spec, write_vehicle
+    from swarm_mj.common.paths import vehicle_path
+
+    def params(path):
+        return vehicle_params(mujoco.MjModel.from_xml_path(str(path)))
+
+    crazyflie = params(vehicle_path("crazyflie"))
+    heavy = params(write_vehicle(random_spec(20), tmp_path))  # 1.8 kg, 0.4 m arms
+    assert reference_bandwidth(0.1, crazyflie) == 20.0
+    tilt = tilt_time(heavy, acceleration_limit(heavy))
+    assert tilt > 0.3
+    assert reference_bandwidth(0.1, heavy) == pytest.approx(TILT_SQUARED_BANDWIDTH / tilt**2)
+    assert reference_bandwidth(0.1, heavy) < 0.3 * reference_bandwidth(0.1, crazyflie)
+    assert reference_bandwidth(1.0, crazyflie) == 2.0  # a slow planner: its own pace

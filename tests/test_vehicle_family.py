@@ -32,17 +32,12 @@ SEEDS = range(30)
 
 
 # The open swarm failures (docs/limitations.md, "Heavy, lag-heavy vehicles"):
-# more than 5% of samples beyond 0.15 m, on vehicles of 1.5-2.9 kg with
-# 0.29-0.40 m arms; all in the slow set. Strict, so a fix shows as XPASS.
-# Each is one seed of a closed loop that is sensitive to it: seed 20's PID
-# in formation-square is above 5% on most other seeds (docs/limitations.md).
+# more than 5% of samples beyond 0.15 m in tracking-sinusoidal, on vehicles
+# of 1.5-2.9 kg with 0.38-0.40 m arms; all in the slow set. Strict, so a fix
+# shows as XPASS. Each is one seed of a closed loop that is sensitive to it
+# (docs/limitations.md).
 OPEN_SWARM = {
-    (20, "pid"),
     (36, "pid"),
-    (38, "pid"),
-    (51, "pid"),
-    (57, "pid"),
-    (96, "pid"),
     (99, "pid"),
 }
 

@@ -17,12 +17,31 @@ import numpy as np
 from swarm_mj.planning.topology import Graph, as_graph
 
 
-def delayed_gain_bound(delay: float) -> float:
-    """The largest gain g for which x(k+1) = x(k) - g x(k - d), an agent that
-    corrects by g an error it sees d iterations late, is stable (d >= 0, in
-    iterations): 2 sin(pi / (2 (2 d + 1))). d = 0: 2; d = 1: 1; d = 2: 0.62;
-    d = 3: 0.45 (the roots of z^(d+1) - z^d + g reach the unit circle)."""
-    return 2.0 * math.sin(math.pi / (2.0 * (2.0 * delay + 1.0)))
+def delayed_gain_bound(delay: float, response=None) -> float:
+    """The largest gain g for which x(k+1) = x(k) - g y(k) is stable, an agent
+    that corrects by g the error of y, its position seen d = `delay` iterations
+    late (d >= 0) and, with `response`, through a filter whose frequency
+    response that is: a callable of omega (rad per iteration, an array in
+    (0, pi]) giving complex values. Without one: 2 sin(pi / (2 (2 d + 1))),
+    d = 0: 2; d = 1: 1; d = 2: 0.62; d = 3: 0.45 (the roots of
+    z^(d+1) - z^d + g reach the unit circle). With one: the loop's gain
+    margin, 1 / |L| where the phase of L = e^(-j omega d) response / (e^(j omega) - 1)
+    first reaches -pi (the same closed form where the response is 1)."""
+    if response is None:
+        return 2.0 * math.sin(math.pi / (2.0 * (2.0 * delay + 1.0)))
+    omega = np.linspace(math.pi / 4096, math.pi, 4096)
+    r = np.asarray(response(omega), dtype=complex)
+    phase = -0.5 * math.pi - 0.5 * omega - omega * delay + np.unwrap(np.angle(r))
+    gain = 2.0 * np.sin(0.5 * omega) / np.abs(r)  # |e^(j omega) - 1| / |response|
+    past = np.flatnonzero(phase <= -math.pi)
+    if past.size == 0:  # the phase never reaches -pi: bounded where it comes closest
+        return float(gain[np.argmin(phase)])
+    i = past[0]
+    if i == 0:
+        return float(gain[0])
+    # Linear between the grid points either side of the crossing.
+    u = (-math.pi - phase[i - 1]) / (phase[i] - phase[i - 1])
+    return float(gain[i - 1] + u * (gain[i] - gain[i - 1]))
 
 
 def neighbour_mean(

@@ -331,6 +331,9 @@ class Consensus(Method):
     # 10-35% with both controllers (`python scripts/physical_check.py --set
     # planner.step=1.0` gives the numbers at the full jump).
     flown_step = 0.7
+    # planner.feedforward where the scenario sets none (the physical model may
+    # fly less: sim/physical.py, physical_defaults).
+    default_feedforward = 0.5
     holds_orientation = True
 
     def wanted(self, x, slots, adj, target, push):
@@ -346,7 +349,10 @@ class Consensus(Method):
         wanted = consensus.formation_consensus_update(
             x, slots, means[:, :3], informed, p.leader, target, gain=p.step_size
         )
-        wanted += p.scenario.planner.feedforward * means[:, 3:]
+        feedforward = p.scenario.planner.feedforward
+        if feedforward is None:
+            feedforward = self.default_feedforward
+        wanted += feedforward * means[:, 3:]
         return wanted, push
 
 

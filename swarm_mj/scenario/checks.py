@@ -66,7 +66,7 @@ def check_scenario(s: Scenario, label: str, *, imports: bool = True) -> None:
             f"{ms.stall_time:g} s is shorter than one planner iteration "
             f"(planner.dt = {pl.dt:g} s); 0 turns the stall check off",
         )
-    if pl.feedforward >= 1.0:
+    if pl.feedforward is not None and pl.feedforward >= 1.0:
         _fail(
             label,
             "planner.feedforward",

@@ -392,11 +392,12 @@ class PlannerSpec:
         doc="run-on the safety distance already leaves a closing pair (default: 0; physical "
         "model: safety_distance less the vehicle's diameter)",
     )
-    feedforward: float = real(
-        0.5,
+    feedforward: float | None = real(
+        None,
         lo=0.0,
         hi=1.0,
-        doc="consensus: weight of the neighbours' last steps (0 = off; < 1, as 1 is unstable)",
+        doc="consensus: weight of the neighbours' last steps (0 = off; < 1, as 1 is unstable); "
+        "default: 0.5 (physical model: less for a vehicle whose tracking filter is slowed)",
     )
     repulsion_range: float | None = real(
         None, positive=True, hi=1e4, unit="m", doc="eps_r of eq 17 (default: 2 x safety_distance)"

@@ -407,7 +407,7 @@ class FlightLoop:
         self.flight_s = 0.0
         self.constants = np.zeros(1, CONSTANTS)
         c = self.constants[0]
-        gains = ReferenceGains.for_bandwidth(2.0 / period)  # ReferenceGenerator's default
+        gains = ReferenceGains.for_bandwidth(reference.reference_bandwidth(period, params))
         reference.fill_constants(c, gains, period, dt, max_speed, max_acceleration)
         mixer.fill_constants(c, params.allocation)
         rotors.fill_constants(c, params, dt)

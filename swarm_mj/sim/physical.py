@@ -21,7 +21,7 @@ from controllers import CONTROLLERS
 from controllers.estimator import ACCEL_NOISE, KalmanFilter
 from controllers.interface import References, SwarmController, VehicleState
 from controllers.mixer import mix
-from controllers.reference import acceleration_limit
+from controllers.reference import acceleration_limit, reference_bandwidth, sampled_response
 from controllers.vehicle import VehicleError, VehicleParams, tilt_time, vehicle_params
 from swarm_mj.common.errors import UserCodeError
 from swarm_mj.common.paths import vehicle_path
@@ -82,22 +82,48 @@ def physical_defaults(scenario: Scenario) -> dict[str, float]:
     flown_step = METHODS[pl.method].flown_step if pl.method in METHODS else None
     if flown_step is not None and pl.step is None:
         out["step"] = min(flown_step, lagged_step(scenario))
+    if pl.method == "consensus" and pl.feedforward is None:
+        out["feedforward"] = lagged_feedforward(scenario)
     return out
+
+
+def lagged_feedforward(scenario: Scenario) -> float:
+    """The share of the neighbours' last displacements the consensus feeds
+    forward (`Consensus.default_feedforward`, 0.5) times the vehicle's
+    tracking filter's bandwidth over the planner's pace (`reference_bandwidth`
+    over 2 / period; one for the Crazyflie), rounded down to 0.001. The
+    displacements are measured motion, which a slower filter lets trail its
+    waypoints for longer: with the slowed filter and the full share a
+    research_quad swarm flown by the PID kept moving after it had formed
+    (0.38 m/s mean speed over the last 10 s of formation-square; 0.000 at a
+    share of 0.25 or less; docs/physical.md, "Tracking filter")."""
+    params = vehicle_of(scenario)
+    period = scenario.planner.dt
+    share = reference_bandwidth(period, params) * period / 2.0
+    return math.floor(METHODS["consensus"].default_feedforward * share * 1e3) / 1e3
 
 
 def lagged_step(scenario: Scenario) -> float:
     """The consensus gain the vehicle's lag allows: `delayed_gain_bound` for a
     delay of the vehicle's `tilt_time` to the reference's largest acceleration,
-    in planner iterations, rounded down to 0.001 (a value a scenario file can
-    repeat). The planner sees the vehicles where they are, not where it sent
-    them: a gain that corrects the whole error each iteration answers errors
-    the vehicles have not had time to remove yet, and the swarm oscillates
-    (docs/physical.md, "Consensus gain"). The Crazyflie: 0.686;
-    research_quad 0.505; a 1.8 kg vehicle on 0.4 m arms with 65 ms motors
-    0.413."""
+    in planner iterations, through the tracking filter the loop flies
+    (`reference_bandwidth`, `sampled_response`), rounded down to 0.001 (a value a
+    scenario file can repeat). The planner sees the vehicles where they are,
+    not where it sent them: a gain that corrects the whole error each
+    iteration answers errors the vehicles have not had time to remove yet, and
+    the swarm oscillates (docs/physical.md, "Consensus gain"). The Crazyflie:
+    0.666; research_quad 0.463."""
     params = vehicle_of(scenario)
-    delay = tilt_time(params, acceleration_limit(params)) / scenario.planner.dt
-    return math.floor(delayed_gain_bound(delay) * 1e3) / 1e3
+    period = scenario.planner.dt
+    delay = tilt_time(params, acceleration_limit(params)) / period
+    bandwidth = reference_bandwidth(period, params)
+    dt = scenario.physics.timestep
+
+    def response(omega):
+        return sampled_response(period, dt, bandwidth, omega)
+
+    bound = delayed_gain_bound(delay, response)
+    return math.floor(bound * 1e3) / 1e3
 
 
 def physical_scenario(scenario: Scenario) -> Scenario:

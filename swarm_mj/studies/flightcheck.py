@@ -24,7 +24,8 @@ import time
 import mujoco
 import numpy as np
 
-from controllers.reference import ReferenceGenerator
+from controllers.reference import ReferenceGenerator, reference_bandwidth
+from controllers.vehicle import vehicle_params
 from swarm_mj.common.paths import vehicle_path
 from swarm_mj.scenario import load_scenario
 from swarm_mj.sim.rotors import quat_to_mat
@@ -122,9 +123,11 @@ def fly(model, controller, reference, seconds, design_model=None, period=0.1):
 
     control = make_controller(controller, design_model or model, 1, dt)
     zero = np.zeros((1, 3))
-    ref = (
-        ReferenceGenerator(data.qpos[None, :3].copy(), period, dt) if callable(reference) else None
-    )
+    ref = None
+    if callable(reference):
+        # The flight loop's filter for this vehicle (its bounds aside).
+        bandwidth = reference_bandwidth(period, vehicle_params(design_model or model))
+        ref = ReferenceGenerator(data.qpos[None, :3].copy(), period, dt, bandwidth=bandwidth)
     steps_per_waypoint = round(period / dt)
     trace = []
     for step in range(round(seconds / dt)):
