@@ -112,7 +112,9 @@ def lagged_step(scenario: Scenario) -> float:
     not where it sent them: a gain that corrects the whole error each
     iteration answers errors the vehicles have not had time to remove yet, and
     the swarm oscillates (docs/physical.md, "Consensus gain"). The Crazyflie:
-    0.666; research_quad 0.463."""
+    0.686 (its filter adds nothing at its delay's frequency); research_quad
+    0.457 (0.505 without the filter); a 1.8 kg vehicle on 0.4 m arms with
+    65 ms motors 0.341 (0.413)."""
     params = vehicle_of(scenario)
     period = scenario.planner.dt
     delay = tilt_time(params, acceleration_limit(params)) / period
