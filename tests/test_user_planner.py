@@ -261,8 +261,9 @@ def test_a_user_class_that_is_the_built_in_flies_as_the_built_in(user):
 
 def test_a_user_class_that_is_the_built_in_flies_physical_as_the_built_in(user):
     module, _ = user
-    # A user's class gets no flown step (planner.step is the built-ins'): set it.
-    sets = {"iterations": 30, "planner.step": 0.7}
+    # A user's class gets no flown step or feed-forward (planner.step and
+    # planner.feedforward are the built-ins'): set them.
+    sets = {"iterations": 30, "planner.step": 0.7, "planner.feedforward": 0.5}
     builtin = stable(swarm_mj.simulate("tracking-sinusoidal", "physical", overrides=sets).metrics)
     sets["planner.method"] = f"{module}:Mine"
     got = stable(swarm_mj.simulate("tracking-sinusoidal", "physical", overrides=sets).metrics)
