@@ -30,6 +30,7 @@ v[k+1] = v[k] + dt a[k+1].
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -337,11 +338,11 @@ def sampled_response(period: float, dt: float, bandwidth: float, omega: np.ndarr
 def impulse_response(period: float, dt: float, bandwidth: float) -> tuple[float, ...]:
     """Where the tracking filter's reference is as each waypoint arrives, for a
     waypoint of 1 followed by zeros (within its bounds, so linear), flown by
-    the compiled law over 64 periods (its poles at -w leave e^(-64 w period)
-    of it)."""
+    the compiled law until its poles at -w leave e^(-40) of it (64 periods
+    at least)."""
     ref = ReferenceGenerator(np.zeros((1, 3)), period, dt, bandwidth=bandwidth)
     out = []
-    for k in range(64):
+    for k in range(max(64, math.ceil(40.0 / (bandwidth * period)))):
         ref.new_waypoint(np.array([[1.0 if k == 0 else 0.0, 0.0, 0.0]]))
         for _ in range(round(period / dt)):
             ref.step()

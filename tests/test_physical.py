@@ -98,6 +98,17 @@ def test_the_gain_bound_through_a_response_of_one_or_a_delay_is_the_closed_form(
     assert one == pytest.approx(delayed_gain_bound(1.74), rel=1e-6)
     late = delayed_gain_bound(0.5, lambda omega: np.exp(-1.5j * omega))
     assert late == pytest.approx(delayed_gain_bound(2.0), rel=1e-6)
+    # A response that leads so much that the phase never reaches -pi: bounded
+    # at the Nyquist frequency, where e^(j omega) - 1 = -2.
+    assert delayed_gain_bound(0.0, lambda omega: np.exp(0.5j * omega)) == pytest.approx(2.0)
+
+
+def test_a_planner_period_that_is_not_whole_physics_steps_is_refused_in_one_line():
+    for period in (0.001, 0.003):  # shorter than a step; not a whole number of them
+        with pytest.raises(swarm_mj.ScenarioError, match="planner.dt: .* whole number"):
+            swarm_mj.simulate(
+                "formation-square", "physical", overrides={"planner.dt": period, "iterations": 2}
+            )
 
 
 @pytest.mark.parametrize("bandwidth, delay", [(20.0, 0), (20.0, 1), (9.7, 1), (14.3, 2), (7.0, 3)])
@@ -335,6 +346,7 @@ def test_the_feedforward_scales_with_the_vehicle_s_tracking_filter():
     share = reference_bandwidth(0.1, params) * 0.1 / 2.0
     assert share < 0.5
     assert lagged_feedforward(heavy) == pytest.approx(0.5 * share, abs=1e-3)
+    assert lagged_feedforward(heavy) == 0.229  # docs/physical.md: its filter at 9.2 rad/s
     assert physical_scenario(heavy).planner.feedforward == lagged_feedforward(heavy)
     # The scenario's own value is flown as it is.
     own = load_scenario(
@@ -348,15 +360,19 @@ def test_a_slow_vehicle_s_formed_swarm_holds_still_with_the_scaled_feedforward()
     # formed swarm kept moving (0.38 m/s mean speed over its last 10 s).
     over = ["iterations=300", "swarm.vehicle=research_quad", "swarm.safety_distance=0.8"]
 
-    def late_speed(extra):
+    def late_speed(seed, extra=()):
+        overrides = [*over, *extra]
         r = swarm_mj.simulate(
-            "formation-square", "physical", controller="pid", overrides=over + extra
+            "formation-square", "physical", controller="pid", seed=seed, overrides=overrides
         )
         p = r.trajectory["positions"]
         return float(np.linalg.norm(np.diff(p[200:], axis=0), axis=-1).mean() / 0.1)
 
-    assert late_speed([]) < 0.02
-    assert late_speed(["planner.feedforward=0.5"]) > 0.1
+    seeds = range(6)
+    assert max(late_speed(s) for s in seeds) < 0.02
+    # The full share keeps most of them moving (0.31-0.42 m/s on four of six).
+    full = [late_speed(s, ["planner.feedforward=0.5"]) for s in seeds]
+    assert sum(v > 0.1 for v in full) >= 3, full
 
 
 def test_a_lost_leader_falls_and_its_ground_contact_is_counted():

@@ -100,6 +100,8 @@ def test_the_filter_is_no_faster_than_the_vehicle_can_tilt(tmp_path):
 
     crazyflie = params(vehicle_path("crazyflie"))
     heavy = params(write_vehicle(random_spec(20), tmp_path))  # 1.8 kg, 0.4 m arms
+    # Exactly the planner's pace: 0.61 / 0.174^2 = 20.1 leaves it 0.5% of room,
+    # so a change to its tilt time shows here.
     assert reference_bandwidth(0.1, crazyflie) == 20.0
     tilt = tilt_time(heavy, acceleration_limit(heavy))
     assert tilt > 0.3

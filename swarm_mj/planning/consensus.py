@@ -34,8 +34,8 @@ def delayed_gain_bound(delay: float, response=None) -> float:
     phase = -0.5 * math.pi - 0.5 * omega - omega * delay + np.unwrap(np.angle(r))
     gain = 2.0 * np.sin(0.5 * omega) / np.abs(r)  # |e^(j omega) - 1| / |response|
     past = np.flatnonzero(phase <= -math.pi)
-    if past.size == 0:  # the phase never reaches -pi: bounded where it comes closest
-        return float(gain[np.argmin(phase)])
+    if past.size == 0:  # the phase never reaches -pi: bounded at the Nyquist frequency
+        return float(gain[-1])
     i = past[0]
     if i == 0:
         return float(gain[0])

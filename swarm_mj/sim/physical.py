@@ -91,7 +91,7 @@ def lagged_feedforward(scenario: Scenario) -> float:
     """The share of the neighbours' last displacements the consensus feeds
     forward (`Consensus.default_feedforward`, 0.5) times the vehicle's
     tracking filter's bandwidth over the planner's pace (`reference_bandwidth`
-    over 2 / period; one for the Crazyflie), rounded down to 0.001. The
+    over 2 / period; one for the Crazyflie at a period of 0.1 s), rounded down to 0.001. The
     displacements are measured motion, which a slower filter lets trail its
     waypoints for longer: with the slowed filter and the full share a
     research_quad swarm flown by the PID kept moving after it had formed
@@ -124,7 +124,11 @@ def lagged_step(scenario: Scenario) -> float:
     def response(omega):
         return sampled_response(period, dt, bandwidth, omega)
 
-    bound = delayed_gain_bound(delay, response)
+    # A period that is not a whole number of physics steps the run refuses (one
+    # line, when it builds its scene); until then the gain is the closed form's.
+    steps = round(period / dt)
+    whole = steps >= 1 and abs(steps * dt - period) <= 1e-9
+    bound = delayed_gain_bound(delay, response if whole else None)
     return math.floor(bound * 1e3) / 1e3
 
 
