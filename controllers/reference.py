@@ -37,6 +37,7 @@ import numpy as np
 
 from controllers.compiled import WORK_COLUMNS, WORK_ROWS, decorators
 from controllers.rows import row_scale
+from controllers.vehicle import tilt_time
 
 compiled, inlined = decorators(__file__)
 
@@ -111,8 +112,6 @@ def reference_bandwidth(period: float, params) -> float:
     (s) apart: 2 / period, or TILT_SQUARED_BANDWIDTH over the square of the
     vehicle's tilt time to the reference's acceleration bound where that is
     slower (from the compiled model: `controllers.vehicle.tilt_time`)."""
-    from controllers.vehicle import tilt_time
-
     tilt = tilt_time(params, acceleration_limit(params))
     return min(2.0 / period, TILT_SQUARED_BANDWIDTH / tilt**2)
 

@@ -57,6 +57,7 @@ POLE_STEP = 0.5
 def physical_defaults(scenario: Scenario) -> dict[str, float]:
     """The planner values the physical model flies where the scenario sets none."""
     pl = scenario.planner
+    params = vehicle_of(scenario)
     out = {}
     if speed_bound(scenario) is None:
         out["max_speed"] = DEFAULT_MAX_SPEED
@@ -65,7 +66,6 @@ def physical_defaults(scenario: Scenario) -> dict[str, float]:
     # (swarm_mj/planning/repulsion.py, run_on_margin). Rounded to 0.001 the
     # cautious way (values a scenario file can repeat).
     if pl.braking_deceleration is None or pl.braking_delay is None:
-        params = vehicle_of(scenario)
         deceleration = acceleration_limit(params)
         if pl.braking_deceleration is None:
             out["braking_deceleration"] = math.floor(deceleration * 1e3) / 1e3
@@ -81,13 +81,13 @@ def physical_defaults(scenario: Scenario) -> dict[str, float]:
     # does not read planner.step.
     flown_step = METHODS[pl.method].flown_step if pl.method in METHODS else None
     if flown_step is not None and pl.step is None:
-        out["step"] = min(flown_step, lagged_step(scenario))
+        out["step"] = min(flown_step, lagged_step(scenario, params))
     if pl.method == "consensus" and pl.feedforward is None:
-        out["feedforward"] = lagged_feedforward(scenario)
+        out["feedforward"] = lagged_feedforward(scenario, params)
     return out
 
 
-def lagged_feedforward(scenario: Scenario) -> float:
+def lagged_feedforward(scenario: Scenario, params: VehicleParams | None = None) -> float:
     """The share of the neighbours' last displacements the consensus feeds
     forward (`Consensus.default_feedforward`, 0.5) times the vehicle's
     tracking filter's bandwidth over the planner's pace (`reference_bandwidth`
@@ -96,14 +96,15 @@ def lagged_feedforward(scenario: Scenario) -> float:
     waypoints for longer: with the slowed filter and the full share a
     research_quad swarm flown by the PID kept moving after it had formed
     (0.38 m/s mean speed over the last 10 s of formation-square; 0.000 at a
-    share of 0.25 or less; docs/physical.md, "Tracking filter")."""
-    params = vehicle_of(scenario)
+    share of 0.25 or less; docs/physical.md, "Tracking filter"). `params`:
+    the scenario's vehicle's (`vehicle_of`), if already read."""
+    params = params or vehicle_of(scenario)
     period = scenario.planner.dt
     share = reference_bandwidth(period, params) * period / 2.0
     return math.floor(METHODS["consensus"].default_feedforward * share * 1e3) / 1e3
 
 
-def lagged_step(scenario: Scenario) -> float:
+def lagged_step(scenario: Scenario, params: VehicleParams | None = None) -> float:
     """The consensus gain the vehicle's lag allows: `delayed_gain_bound` for a
     delay of the vehicle's `tilt_time` to the reference's largest acceleration,
     in planner iterations, through the tracking filter the loop flies
@@ -114,22 +115,28 @@ def lagged_step(scenario: Scenario) -> float:
     the swarm oscillates (docs/physical.md, "Consensus gain"). The Crazyflie:
     0.686 (its filter adds nothing at its delay's frequency); research_quad
     0.457 (0.505 without the filter); a 1.8 kg vehicle on 0.4 m arms with
-    65 ms motors 0.341 (0.413)."""
-    params = vehicle_of(scenario)
-    period = scenario.planner.dt
+    65 ms motors 0.341 (0.413). `params`: the scenario's vehicle's
+    (`vehicle_of`), if already read."""
+    params = params or vehicle_of(scenario)
+    period, dt = scenario.planner.dt, scenario.physics.timestep
     delay = tilt_time(params, acceleration_limit(params)) / period
     bandwidth = reference_bandwidth(period, params)
-    dt = scenario.physics.timestep
 
     def response(omega):
         return sampled_response(period, dt, bandwidth, omega)
 
     # A period that is not a whole number of physics steps the run refuses (one
     # line, when it builds its scene); until then the gain is the closed form's.
-    steps = round(period / dt)
-    whole = steps >= 1 and abs(steps * dt - period) <= 1e-9
+    whole = physics_steps(period, dt) is not None
     bound = delayed_gain_bound(delay, response if whole else None)
     return math.floor(bound * 1e3) / 1e3
+
+
+def physics_steps(period: float, dt: float) -> int | None:
+    """The physics steps of `dt` (s) in a planner period (s); None where the
+    period is not a whole number of them."""
+    steps = round(period / dt)
+    return steps if steps >= 1 and abs(steps * dt - period) <= 1e-9 else None
 
 
 def physical_scenario(scenario: Scenario) -> Scenario:
@@ -337,8 +344,8 @@ class PhysicalRun:
         self.model.opt.timestep = timestep
         self.data = mujoco.MjData(self.model)
         self.n, self.dt = len(x0), self.model.opt.timestep
-        self.steps = round(scenario.planner.dt / self.dt)
-        if self.steps < 1 or abs(self.steps * self.dt - scenario.planner.dt) > 1e-9:
+        self.steps = physics_steps(scenario.planner.dt, self.dt)
+        if self.steps is None:
             raise ScenarioError(
                 f"{scenario.source}: planner.dt: {scenario.planner.dt:g} s is not a whole "
                 f"number of physics steps ({self.dt:g} s)"
