@@ -82,8 +82,8 @@ def test_acceleration_limit_comes_from_the_model():
 
 def test_the_filter_is_no_faster_than_the_vehicle_can_tilt(tmp_path):
     """w = min(2 / period, TILT_SQUARED_BANDWIDTH / tilt time^2): the Crazyflie
-    keeps the planner's pace, a slow heavy vehicle gets a filter as slower as
-    the square of its tilt time, a slow planner its own pace."""
+    keeps the planner's pace, a slow heavy vehicle a filter slower by the
+    square of its tilt time, a slow planner its own pace."""
     import mujoco
 
     from controllers.reference import (
