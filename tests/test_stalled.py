@@ -9,6 +9,7 @@ from cli_helper import cli
 
 import swarm_mj
 from swarm_mj.planning.formations import desired_distances, pattern_offsets
+from swarm_mj.planning.obstacles import ObstacleSet, gaps, signed_distances
 from swarm_mj.scenario import from_dict, read_toml
 from swarm_mj.sim import metrics
 from swarm_mj.sim.stall import PROGRESS_DISTANCE, REFORMED
@@ -84,6 +85,11 @@ def check_stalled_at_the_wall(result):
     assert m["place"][0] < WALL_FACE
     assert leader in m["stalled_agents"]
     assert set(m["stalled_agents"]) <= set(range(s.agents))
+    # What holds it: the wall, no gap; the warning names the planned route.
+    assert m["held_by"] == ["wall"] and "narrow_gap" not in m
+    assert any(
+        "held by obstacle wall" in w and 'planner.route = "planned"' in w for w in m["warnings"]
+    )
     # Scored on the iterations flown, as an interrupted run.
     assert len(m["formation_error"]) == done + 1
     assert m["sim_time_s"] == pytest.approx(m["time_s"])
@@ -234,6 +240,169 @@ def test_the_agents_shares_average_to_the_formation_error(seed):
     assert np.all(shares[~active] == 0)
 
 
+# Two obstacles with a gap of WIDTH m along x = 0 on the way to the goal, each
+# reaching 10 m to the side (the corridor's, with a gap set by the test).
+GAPPED = """
+name = "gapped"
+iterations = 400
+seed = {seed}
+[swarm]
+agents = 4
+formation = "square"
+spacing = 2.0
+comm_range = 6.0
+safety_distance = {safety}
+start = "random"
+start_box = [[-12.0, -3.0, 1.0], [-6.0, 3.0, 3.0]]
+[mission]
+kind = "goal"
+goal = [10.0, 0.0, 2.0]
+speed = 1.0
+tolerance = 0.1
+[planner]
+dt = 0.1
+max_speed = 1.5
+route = "{route}"
+{obstacles}
+"""
+WIDTH = 1.6
+BOXES = f"""
+[[obstacles]]
+kind = "box"
+name = "south"
+center = [0.0, {-(5 + WIDTH / 2)}, 2.5]
+size = [2.0, 10.0, 5.0]
+[[obstacles]]
+kind = "box"
+center = [0.0, {5 + WIDTH / 2}, 2.5]
+size = [2.0, 10.0, 5.0]
+"""
+# A box and a cylinder: the gap between a face and a curved side.
+BOX_AND_PILLAR = f"""
+[[obstacles]]
+kind = "cylinder"
+name = "pillar"
+center = [0.0, {-(6 + WIDTH / 2)}, 2.5]
+radius = 6.0
+height = 5.0
+[[obstacles]]
+kind = "box"
+name = "block"
+center = [0.0, {5 + WIDTH / 2}, 2.5]
+size = [2.0, 10.0, 5.0]
+"""
+
+
+def gapped(tmp_path, obstacles, *, safety, route="direct", seed=0):
+    path = tmp_path / f"gapped-{safety:g}-{route}-{seed}.toml"
+    text = GAPPED.format(seed=seed, safety=safety, route=route, obstacles=obstacles)
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    "obstacles, names", [(BOXES, ["south", "obstacle1"]), (BOX_AND_PILLAR, ["pillar", "block"])]
+)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_gap_narrower_than_twice_the_safety_distance_is_named(tmp_path, obstacles, names, seed):
+    # 2 x 1 m > 1.6 m: no waypoint fits through; with 0.5 m the swarm passes.
+    m = swarm_mj.simulate(gapped(tmp_path, obstacles, safety=1.0, seed=seed), "ideal").metrics
+    assert m["status"] == "stalled"
+    assert set(m["held_by"]) == set(names)
+    assert sorted(m["narrow_gap"]["between"]) == sorted(names)
+    assert m["narrow_gap"]["width_m"] == pytest.approx(WIDTH, abs=1e-9)
+    (warning,) = [w for w in m["warnings"] if "gap" in w]
+    assert "1.60 m gap" in warning and "twice swarm.safety_distance (2 m)" in warning
+    wide = swarm_mj.simulate(gapped(tmp_path, obstacles, safety=0.5, seed=seed), "ideal").metrics
+    assert wide["status"] == "ok" and wide["goal_reached"]
+    assert "held_by" not in wide and not any("stalled" in w for w in wide["warnings"])
+
+
+def test_the_planned_route_the_warning_names_goes_round_the_gap(tmp_path):
+    m = swarm_mj.simulate(gapped(tmp_path, BOXES, safety=1.0, route="planned"), "ideal").metrics
+    assert m["status"] == "ok" and m["goal_reached"]
+
+
+def test_a_vehicle_too_large_for_the_corridor_is_told_why(tmp_path):
+    # A generated vehicle of radius 0.5 m: its scaled safety distance (1.33 m)
+    # shuts the corridor's 1.6 m gap. The run says so rather than just stalling.
+    from models.generate import random_spec, write_vehicle
+    from swarm_mj.scenario import load_scenario
+
+    vehicle = write_vehicle(random_spec(13), tmp_path)
+    s = load_scenario("corridor", overrides=[f"swarm.vehicle={vehicle}"])
+    assert 2 * s.swarm.safety_distance > 1.6
+    m = swarm_mj.simulate(s, "ideal").metrics
+    assert m["status"] == "stalled"
+    assert sorted(m["narrow_gap"]["between"]) == ["wall_north", "wall_south"]
+    assert m["narrow_gap"]["width_m"] == pytest.approx(1.6, abs=1e-9)
+    assert any("1.60 m gap between obstacles wall_" in w for w in m["warnings"])
+
+
+def test_the_gap_between_two_obstacles_is_the_least_distance_between_their_solids():
+    # Against the obstacles' own signed distance (other code): the least over
+    # points on one solid's surface of the distance to the other is the gap,
+    # to the sampling's resolution, and never below it.
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        boxes, cyls = rng.integers(0, 3), rng.integers(0, 3)
+        obstacles = ObstacleSet(
+            box_center=rng.uniform(-3, 3, (boxes, 3)),
+            box_half=rng.uniform(0.2, 1.5, (boxes, 3)),
+            cyl_center=rng.uniform(-3, 3, (cyls, 3)),
+            cyl_radius=rng.uniform(0.2, 1.5, cyls),
+            cyl_half_height=rng.uniform(0.2, 1.5, cyls),
+        )
+        if obstacles.count < 2:
+            continue
+        width = gaps(obstacles, np.arange(obstacles.count))
+        assert np.allclose(width, width.T) and np.all(np.diag(width) == 0.0)
+        for i in range(obstacles.count):
+            surface = surface_points(obstacles, i, 60)
+            d = signed_distances(surface, obstacles).min(axis=0)  # (M,) to each from i's surface
+            for j in range(obstacles.count):
+                if j != i:
+                    assert d[j] >= width[i, j] - 1e-9 or width[i, j] == 0.0
+                    assert max(d[j], 0.0) <= width[i, j] + 0.08
+
+
+def surface_points(obstacles: ObstacleSet, i: int, n: int) -> np.ndarray:
+    """(P, 3) points on the surface of obstacle i, n per side or circle."""
+    u = np.linspace(-1.0, 1.0, n)
+    a, b = np.meshgrid(u, u)
+    a, b = a.ravel(), b.ravel()
+    nb = len(obstacles.box_center)
+    if i < nb:
+        c, h = obstacles.box_center[i], obstacles.box_half[i]
+        faces = []
+        for k in range(3):
+            o = [m for m in range(3) if m != k]
+            for side in (-1.0, 1.0):
+                p = np.empty((a.size, 3))
+                p[:, k], p[:, o[0]], p[:, o[1]] = side, a, b
+                faces.append(p)
+        return c + np.concatenate(faces) * h
+    c, r, hh = (
+        obstacles.cyl_center[i - nb],
+        obstacles.cyl_radius[i - nb],
+        obstacles.cyl_half_height[i - nb],
+    )
+    t = np.pi * a
+    side = np.stack([r * np.cos(t), r * np.sin(t), hh * b], axis=1)
+    cap = [
+        np.stack(
+            [
+                r * np.abs(a) * np.cos(np.pi * b),
+                r * np.abs(a) * np.sin(np.pi * b),
+                np.full(a.size, z),
+            ],
+            axis=1,
+        )
+        for z in (-hh, hh)
+    ]
+    return c + np.concatenate([side, *cap])
+
+
 # ------------------------------------------------------------------ the CLI
 
 
@@ -247,6 +416,7 @@ def test_run_prints_the_window_the_agents_and_the_place(tmp_path):
     assert f"no progress from iteration {m['last_progress']} to {m['stalled_at']}" in line
     assert "agents " + ", ".join(str(a) for a in m["stalled_agents"]) in line
     assert "swarm centroid at ({:.2f}, {:.2f}, {:.2f}) m".format(*m["place"]) in line
+    assert "the leader held by obstacle wall" in line
 
 
 def _bad(tmp_path, id_, body, *words):

@@ -61,6 +61,44 @@ def signed_distances(positions: np.ndarray, obstacles: ObstacleSet) -> np.ndarra
     return np.concatenate([dist_b, dist_c], axis=1)
 
 
+def gaps(obstacles: ObstacleSet, index: np.ndarray) -> np.ndarray:
+    """(K, K) m: the distance between each two of the obstacles `index` (K,)
+    (boxes first, as `ObstacleSet` orders them), 0 where they touch or overlap.
+
+    Every obstacle is an upright prism: a rectangle (a box) or a disc (a
+    cylinder) in x-y over an interval in z, so two are apart by the hypot of
+    their x-y and z distances. In x-y each is a rectangle of half sides h
+    grown by a radius r (a box: r = 0; a cylinder: h = 0), and two such are
+    apart by the rectangles' distance less both radii.
+    """
+    b = len(obstacles.box_center)
+    index = np.asarray(index, dtype=int)
+    is_box = index < b
+    c = len(obstacles.cyl_center)
+    box, cyl = np.clip(index, 0, max(b - 1, 0)), np.clip(index - b, 0, max(c - 1, 0))
+    zero = np.zeros(index.shape)
+
+    def pick(box_values, cyl_values):
+        from_box = box_values[box] if b else zero
+        from_cyl = cyl_values[cyl] if c else zero
+        return np.where(is_box, from_box, from_cyl)
+
+    centre = np.stack(
+        [pick(obstacles.box_center[:, k], obstacles.cyl_center[:, k]) for k in range(3)], axis=1
+    )
+    half = np.stack(
+        [pick(obstacles.box_half[:, k], np.zeros(c)) for k in range(2)]
+        + [pick(obstacles.box_half[:, 2], obstacles.cyl_half_height)],
+        axis=1,
+    )
+    radius = pick(np.zeros(b), obstacles.cyl_radius)
+    apart = np.maximum(
+        np.abs(centre[:, None, :] - centre[None, :, :]) - half[:, None, :] - half[None, :, :], 0.0
+    )  # (K, K, 3): per axis, how far the prisms' extents are apart
+    planar = np.hypot(apart[..., 0], apart[..., 1]) - radius[:, None] - radius[None, :]
+    return np.hypot(np.maximum(planar, 0.0), apart[..., 2])
+
+
 def _none(x: np.ndarray):
     """No obstacles of a kind: skips a dozen array operations on empty arrays,
     a fixed cost that dominated the planner step of small swarms."""

@@ -382,6 +382,8 @@ def status_detail(m: dict) -> str:
         )
         parts.append("agents " + ", ".join(str(a) for a in m["stalled_agents"]))
         parts.append("swarm centroid at ({:.2f}, {:.2f}, {:.2f}) m".format(*m["place"]))
+        if m.get("held_by"):
+            parts.append("the leader held by " + _obstacles_named(m["held_by"]))
     if "kind" in m:
         parts.append(m["kind"].replace("_", "-"))
     if "involved" in m and len(m["involved"]) > 1:
@@ -418,6 +420,36 @@ def communication_metrics(scenario: Scenario, traj: dict[str, np.ndarray]) -> di
     }
 
 
+def _obstacles_named(names: list[str]) -> str:
+    return ("obstacle " if len(names) == 1 else "obstacles ") + ", ".join(names)
+
+
+def stall_warnings(scenario: Scenario, metrics: dict[str, Any]) -> list[str]:
+    """Why a stalled run's leader is held, where the scenario can say: a gap
+    the safety filter shuts, or a straight route into obstacles."""
+    if metrics.get("status") != "stalled" or not metrics.get("held_by"):
+        return []
+    safety = scenario.swarm.safety_distance
+    gap = metrics.get("narrow_gap")
+    if gap is not None:
+        text = (
+            f"the swarm stalled at a {gap['width_m']:.2f} m gap between obstacles "
+            f"{gap['between'][0]} and {gap['between'][1]}, narrower than twice "
+            f"swarm.safety_distance ({2 * safety:g} m): the safety filter keeps every waypoint "
+            f"{safety:g} m from each known obstacle; lower swarm.safety_distance (its "
+            "default grows with the vehicle) or widen the gap"
+        )
+    else:
+        text = f"the swarm stalled with its leader held by {_obstacles_named(metrics['held_by'])}"
+    if scenario.planner.route == "direct":
+        text += (
+            '; its leader steers straight at the goal (planner.route = "direct", the '
+            'paper\'s), and planner.route = "planned" finds a way round the known obstacles '
+            "where there is one"
+        )
+    return [text]
+
+
 def run_warnings(scenario: Scenario, model: str, metrics: dict[str, Any]) -> list[str]:
     """What a reader of the numbers must know: assumptions the run broke, faults
     that the model does not represent or rounded, and MuJoCo's own warnings."""
@@ -438,6 +470,7 @@ def run_warnings(scenario: Scenario, model: str, metrics: dict[str, Any]) -> lis
             "guaranteed there (faults.connectivity_horizon)"
         )
     out += get_model(model).warnings(scenario)
+    out += stall_warnings(scenario, metrics)
     applied = metrics.get("measurement_delay_s")
     if applied is not None and abs(applied - f.measurement_delay) > 1e-12:
         out.append(

@@ -25,12 +25,22 @@ stalled unless it is done: the leader within `mission.tolerance` of its goal
 is judged only then, so its O(N^2) formation error costs at most once a
 window. A tracking mission never stalls: its target moves on a clock, there is
 no done to approach.
+
+A stalled run also says what holds its leader: the known obstacles within
+`HELD_SHARE` safety distances of it (`held_by`), and, where two of them are
+closer to each other than twice the safety distance, that gap
+(`narrow_gap`): the safety filter keeps every waypoint the safety distance
+from each known obstacle, which such a gap has no room for (to within the
+few centimetres the filter can fall short between two obstacles). A large vehicle's
+scaled safety distance can close a gap a small one passes (a 0.5 m vehicle
+keeps 1.33 m: the corridor's 1.6 m gap is shut to it).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from swarm_mj.planning.obstacles import gaps, signed_distances
 from swarm_mj.planning.planner import Planner
 from swarm_mj.scenario import Scenario
 from swarm_mj.sim.metrics import agent_formation_errors, slot_residuals
@@ -43,6 +53,11 @@ PROGRESS_SHAPE_SHARE = 0.05
 # Formation error below which a swarm at its goal counts as re-formed: the
 # issue's criterion (final error < 0.05) and studies/flightcheck.py's limit.
 REFORMED = 0.05
+# An obstacle holds a stalled leader when the leader is within this many safety
+# distances of it: the safety filter keeps its waypoint one away, and a vehicle
+# hovers about its waypoint.
+HELD_SHARE = 1.5
+HELD_NAMED = 4  # at most this many obstacles named, nearest first
 
 
 def arrival_radius(scenario: Scenario, slots: np.ndarray, leader: int) -> float:
@@ -69,6 +84,15 @@ class StallWatch:
         self.scale = float(desired.min()) if desired.size else 1.0  # m, nearest slots
         self.best: tuple[float, float] | None = None  # (goal distance, shape) at the last progress
         self.last_progress = 0
+        # The known obstacles' names in the planner's order (boxes, then cylinders),
+        # as the scene names them.
+        known = [(k, o) for k, o in enumerate(scenario.all_obstacles) if o.known]
+        self.obstacle_names = [
+            o.name or f"obstacle{k}"
+            for kind in ("box", "cylinder")
+            for k, o in known
+            if o.kind == kind
+        ]
 
     @classmethod
     def of(cls, scenario: Scenario, planner: Planner) -> StallWatch | None:
@@ -152,4 +176,32 @@ class StallWatch:
             "place": [float(v) for v in x[self.planner.active].mean(axis=0)],
             # Not "agents": the metrics' "agents" is N.
             "stalled_agents": [int(i) for i in np.flatnonzero(holding)],
+            **self._held_by(x[self.planner.leader]),
         }
+
+    def _held_by(self, at: np.ndarray) -> dict:
+        """{"held_by": the known obstacles (names) within HELD_SHARE safety
+        distances of the leader at `at` (3,) m, nearest first, and
+        "narrow_gap": {"between": two of them, "width_m": their distance}
+        where two are nearer each other than twice the safety distance (the
+        pair nearest the leader)}; {} where none is that near."""
+        obstacles = self.planner.obstacles
+        if not obstacles.count:
+            return {}
+        safety = self.scenario.swarm.safety_distance
+        d = signed_distances(at[None, :], obstacles)[0]
+        near = np.flatnonzero(d <= HELD_SHARE * safety)
+        if not near.size:
+            return {}
+        near = near[np.argsort(d[near], kind="stable")][:HELD_NAMED]
+        out: dict = {"held_by": [self.obstacle_names[i] for i in near]}
+        width = gaps(obstacles, near)
+        a, b = np.triu_indices(near.size, 1)
+        shut = np.flatnonzero((width[a, b] > 0.0) & (width[a, b] < 2.0 * safety))
+        if shut.size:
+            k = shut[np.argmin(d[near[a[shut]]] + d[near[b[shut]]])]
+            out["narrow_gap"] = {
+                "between": [self.obstacle_names[near[a[k]]], self.obstacle_names[near[b[k]]]],
+                "width_m": round(float(width[a[k], b[k]]), 9),
+            }
+        return out
