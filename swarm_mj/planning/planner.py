@@ -428,7 +428,8 @@ class Planner:
             # Before the filter, which holds the leader and makes the others
             # room about the waypoint it will fly, not about its vehicle.
             proposed[self.leader] = on_path
-        safe = self._safety_filter(proposed, x, v)
+        margins = self._run_on_margin(x, v)  # once for the filter and the leader's way
+        safe = self._safety_filter(proposed, x, v, margins=margins)
         # The ground is a constraint like any obstacle: a hand-over or a sagging
         # neighbour must never steer the swarm into it.
         safe[self.active, 2] = np.maximum(safe[self.active, 2], self.min_altitude)
@@ -437,11 +438,11 @@ class Planner:
             nxt[self.leader] = on_path
         if self.scenario.mission.kind != "goal" and self.active[self.leader]:
             base = x if on_path is None else self.previous_waypoints
-            nxt[self.leader] = self._leader_gives_way(nxt, base[self.leader], x, v)
+            nxt[self.leader] = self._leader_gives_way(nxt, base[self.leader], x, v, margins)
         return nxt
 
     def _leader_gives_way(
-        self, waypoints: np.ndarray, base: np.ndarray, at: np.ndarray, v: np.ndarray
+        self, waypoints: np.ndarray, base: np.ndarray, at: np.ndarray, v: np.ndarray, margins
     ) -> np.ndarray:
         """The waypoint (3,) m of a leader that holds its path or point: as it
         is in `waypoints`, unless an agent could not make it room within the
@@ -457,16 +458,22 @@ class Planner:
         others = self.active.copy()
         others[self.leader] = False
         dst = np.flatnonzero(others)
-        to_others = Graph(self.n, np.full(dst.size, self.leader), dst)
-        margin, _ = self._run_on_margin(at, v)
-        need = self.scenario.swarm.safety_distance + (0.0 if margin is None else margin(to_others))
+        apart = topology.row_norms(waypoints[dst] - lead)
+        safety = self.scenario.swarm.safety_distance
+        margin, margin_max = margins
         # Short by more than the filter's rounding (a follower that could make
-        # room did, to within 1e-4 of the distance).
-        if not np.any(topology.row_norms(waypoints[dst] - lead) < need * (1.0 - 1e-3)):
+        # room did, to within 1e-4 of the distance). No edge's margin exceeds
+        # margin_max (to rounding), so where every follower is beyond it the
+        # per-edge margins cannot find one short: the usual iteration.
+        if np.all(apart >= (safety + margin_max) * (1.0 - 1e-3) + 1e-9):
+            return lead
+        to_others = Graph(self.n, np.full(dst.size, self.leader), dst)
+        need = safety + (0.0 if margin is None else margin(to_others))
+        if not np.any(apart < need * (1.0 - 1e-3)):
             return lead
         alone = np.zeros(self.n, dtype=bool)
         alone[self.leader] = True
-        moved = self._safety_filter(waypoints, at, v, movable=alone)[self.leader]
+        moved = self._safety_filter(waypoints, at, v, movable=alone, margins=margins)[self.leader]
         moved[2] = max(moved[2], self.min_altitude)
         return base + repulsion.clip_norm(moved - base, self.max_step)
 
@@ -515,7 +522,12 @@ class Planner:
         return in_range
 
     def _safety_filter(
-        self, x: np.ndarray, at: np.ndarray, v: np.ndarray, movable: np.ndarray | None = None
+        self,
+        x: np.ndarray,
+        at: np.ndarray,
+        v: np.ndarray,
+        movable: np.ndarray | None = None,
+        margins: tuple | None = None,
     ) -> np.ndarray:
         """Keep waypoints at least the safety distance from obstacles and each other.
 
@@ -526,14 +538,15 @@ class Planner:
         a little short (the metrics report it), and a leader that holds its
         way gives way by what the others could not (`_leader_gives_way`).
         x: the waypoints (N, 3) m; at, v: the vehicles' positions (N, 3) m and
-        velocities (N, 3) m/s; movable: who may move (default: as above).
+        velocities (N, 3) m/s; movable: who may move (default: as above); margins:
+        `_run_on_margin(at, v)`, where the caller has it.
         """
         if movable is None:
             movable = self.active.copy()
             if self.scenario.mission.kind != "goal":
                 movable[self.leader] = False  # it holds its path or point; the others make room
         safety = self.scenario.swarm.safety_distance
-        margin, margin_max = self._run_on_margin(at, v)
+        margin, margin_max = self._run_on_margin(at, v) if margins is None else margins
         # Alternate: pushing an agent out of an obstacle can push it into another agent.
         for _ in range(_FILTER_ROUNDS):
             x = repulsion.separate(
