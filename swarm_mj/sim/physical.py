@@ -13,6 +13,7 @@ is reported in the metrics' `status`.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -121,15 +122,21 @@ def lagged_step(scenario: Scenario, params: VehicleParams | None = None) -> floa
     period, dt = scenario.planner.dt, scenario.physics.timestep
     delay = tilt_time(params, acceleration_limit(params)) / period
     bandwidth = reference_bandwidth(period, params)
-
-    def response(omega):
-        return sampled_response(period, dt, bandwidth, omega)
-
     # A period that is not a whole number of physics steps the run refuses (one
     # line, when it builds its scene); until then the gain is the closed form's.
-    whole = physics_steps(period, dt) is not None
-    bound = delayed_gain_bound(delay, response if whole else None)
+    if physics_steps(period, dt) is None:
+        bound = delayed_gain_bound(delay)
+    else:
+        bound = _filtered_gain_bound(period, dt, bandwidth, delay)
     return math.floor(bound * 1e3) / 1e3
+
+
+@functools.lru_cache(maxsize=64)
+def _filtered_gain_bound(period: float, dt: float, bandwidth: float, delay: float) -> float:
+    """`delayed_gain_bound` through the tracking filter's `sampled_response`,
+    kept: the response over its 4096 frequencies is 8 ms a run, half of a
+    physical run's set-up, which a block of worlds pays per world."""
+    return delayed_gain_bound(delay, lambda omega: sampled_response(period, dt, bandwidth, omega))
 
 
 def physics_steps(period: float, dt: float) -> int | None:
@@ -153,13 +160,31 @@ def vehicle_of(scenario: Scenario) -> VehicleParams:
     """The parameters of the scenario's vehicle MJCF (controllers/vehicle.py);
     a one-line ScenarioError naming swarm.vehicle for one the controllers
     cannot fly."""
-    import mujoco
-
     path = vehicle_path(scenario.swarm.vehicle)
+    if not path.is_file():
+        raise ScenarioError(
+            f"{scenario.source}: swarm.vehicle: no such vehicle or MJCF file: {path}"
+        )
     try:
-        return vehicle_params(mujoco.MjModel.from_xml_path(str(path)))
+        stat = path.stat()
+        return _vehicle_file_params(str(path.resolve()), stat.st_mtime_ns, stat.st_size)
     except VehicleError as exc:
         raise ScenarioError(f"{scenario.source}: swarm.vehicle: {path}: {exc}") from None
+
+
+@functools.lru_cache(maxsize=32)
+def _vehicle_file_params(path: str, mtime_ns: int, size: int) -> VehicleParams:
+    """`vehicle_params` of the MJCF file at `path`, kept while the file is
+    unchanged (its time and size in the key): a run's set-up reads it twice,
+    and a block of worlds per world (2 ms each: 11% of a block's wall time at
+    64 worlds of 4). Its arrays are read-only, as they are shared."""
+    import mujoco
+
+    params = vehicle_params(mujoco.MjModel.from_xml_path(path))
+    for value in vars(params).values():
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = False
+    return params
 
 
 def check_vehicle(scenario: Scenario) -> None:
