@@ -225,6 +225,35 @@ def test_slot_residuals_vanish_exactly_for_the_pattern_moved_turned_or_mirrored(
     assert res[i] == 0 and res.max() < 1e-9
 
 
+@pytest.mark.parametrize("n", [2, 4, 9, 33])
+def test_slot_residuals_of_many_swarms_at_once_are_each_swarm_s_own_bits(n):
+    # A block of worlds fits all its swarms in one call: each is what it is
+    # alone, bit for bit, and the fit is scipy's orthogonal Procrustes (other code).
+    from scipy.linalg import orthogonal_procrustes
+
+    rng = np.random.default_rng(n)
+    k = 7
+    slots = pattern_offsets("square", n, 1.5)
+    x = slots + rng.normal(scale=0.3, size=(k, n, 3)) + rng.normal(scale=5.0, size=(k, 1, 3))
+    active = rng.random((k, n)) < 0.8
+    active[0] = True
+    active[1] = False
+    active[1, 0] = True  # one agent left: nothing to fit
+    together = metrics.slot_residuals(x, np.broadcast_to(slots, x.shape), active)
+    for w in range(k):
+        alone = metrics.slot_residuals(x[w], slots, active[w])
+        assert np.array_equal(together[w], alone)
+        on = active[w]
+        if on.sum() < 2:
+            assert not alone.any()
+            continue
+        a, b = slots[on] - slots[on].mean(axis=0), x[w, on] - x[w, on].mean(axis=0)
+        rotation, _ = orthogonal_procrustes(a, b)
+        want = np.linalg.norm(b - a @ rotation, axis=1)
+        np.testing.assert_allclose(alone[on], want, rtol=0, atol=1e-12)
+        assert not alone[~on].any()
+
+
 @pytest.mark.parametrize("seed", range(10))
 def test_the_agents_shares_average_to_the_formation_error(seed):
     rng = np.random.default_rng(seed)

@@ -45,26 +45,43 @@ def formation_error(positions: np.ndarray, desired: np.ndarray, active: np.ndarr
 
 
 def slot_residuals(positions: np.ndarray, slots: np.ndarray, active: np.ndarray) -> np.ndarray:
-    """(N,) m: each active agent's distance from its slot in the pattern `slots`
-    (N, 3) fitted to the active `positions` (N, 3) by the best translation and
-    orthogonal map (least squares, Procrustes); 0 for inactive agents. Like
-    the formation error it ignores where the swarm is, how it is turned and
-    mirrored, and is zero exactly when the formation error is; unlike it,
-    it costs O(N)."""
-    every = bool(active.all())  # the usual case, without the copies of indexing
-    p, s = (positions, slots) if every else (positions[active], slots[active])
-    out = np.zeros(positions.shape[0])
-    if p.shape[0] < 2:
-        return out
-    a = s - s.mean(axis=0)
-    b = p - p.mean(axis=0)
-    u, _, vt = np.linalg.svd(a.T @ b)  # min ||a R - b|| over orthogonal R: R = u vt
-    r = b - a @ (u @ vt)
-    r = np.sqrt(np.einsum("ij,ij->i", r, r))
-    if every:
-        return r
-    out[active] = r
-    return out
+    """(..., N) m: each active agent's distance from its slot in the pattern
+    `slots` (..., N, 3) fitted to the active `positions` (..., N, 3) by the
+    best translation and orthogonal map (least squares, Procrustes); 0 for
+    inactive agents (`active` (..., N) bool) and where fewer than two are
+    active. Like the formation error it ignores where the swarm is, how it is
+    turned and mirrored, and is zero exactly when the formation error is;
+    unlike it, it costs O(N).
+
+    Leading axes are independent swarms (a block's worlds, one call for all),
+    each the same bits as alone: every sum is a reduction along an axis that
+    is not the last, which numpy adds in index order whatever the leading
+    shape (tests/test_stalled.py), where a matmul's BLAS may not."""
+    p = np.asarray(positions, dtype=float)
+    s = np.asarray(slots, dtype=float)
+    on = np.asarray(active, dtype=bool)
+    n = p.shape[-2]
+    if on.all():  # the usual case: no masks (the same sums: a mask only selects)
+        if n < 2:
+            return np.zeros(p.shape[:-1])
+        a = s - np.add.reduce(s, axis=-2, keepdims=True) / n
+        b = p - np.add.reduce(p, axis=-2, keepdims=True) / n
+        fitted = None
+    else:
+        w = on[..., None]
+        count = np.add.reduce(w, axis=-2, keepdims=True)  # (..., 1, 1)
+        fitted = count >= 2
+        count = np.maximum(count, 1)
+        s = np.broadcast_to(s, p.shape)
+        a = np.where(w, s - np.add.reduce(np.where(w, s, 0.0), axis=-2, keepdims=True) / count, 0.0)
+        b = np.where(w, p - np.add.reduce(np.where(w, p, 0.0), axis=-2, keepdims=True) / count, 0.0)
+    h = np.add.reduce(a[..., :, :, None] * b[..., :, None, :], axis=-3)  # (..., 3, 3): a^T b
+    # min ||a R - b|| over orthogonal R: R = u vt
+    u, _, vt = np.linalg.svd(h if fitted is None else np.where(fitted, h, np.eye(3)))
+    rotation = np.add.reduce(u[..., :, :, None] * vt[..., None, :, :], axis=-2)
+    r = b - np.add.reduce(a[..., :, :, None] * rotation[..., None, :, :], axis=-2)
+    out = np.sqrt(np.add.reduce(r * r, axis=-1))
+    return out if fitted is None else np.where(on & fitted[..., 0], out, 0.0)
 
 
 def agent_formation_errors(

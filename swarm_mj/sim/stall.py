@@ -106,7 +106,12 @@ class StallWatch:
     def _target(self) -> np.ndarray:
         return self.goal + self.planner.offset
 
-    def _measures(self, x: np.ndarray) -> tuple[float, float]:
+    @property
+    def fits_slots(self) -> bool:
+        """Whether the shape is the slot residuals (all but aggregation)."""
+        return not self.spread
+
+    def _measures(self, x: np.ndarray, residuals: np.ndarray | None) -> tuple[float, float]:
         """(leader's goal distance (m; 0 without a goal), shape) at x (N, 3)."""
         p, active = self.planner, self.planner.active
         goal = 0.0
@@ -115,7 +120,8 @@ class StallWatch:
             goal = float(np.sqrt(d @ d))
         if self.spread:
             return goal, float(self._beyond_arrival(x).max())
-        residuals = slot_residuals(x, p.slots, active)
+        if residuals is None:
+            residuals = slot_residuals(x, p.slots, active)
         return goal, float(residuals.sum() / np.count_nonzero(active) / self.scale)
 
     def _beyond_arrival(self, x: np.ndarray) -> np.ndarray:
@@ -145,10 +151,14 @@ class StallWatch:
             out[p.leader] |= bool(off)
         return out
 
-    def update(self, iterations: int, x: np.ndarray) -> dict | None:
+    def update(
+        self, iterations: int, x: np.ndarray, residuals: np.ndarray | None = None
+    ) -> dict | None:
         """After `iterations` completed, with the agents at `x` (N, 3) m (true
-        positions): None, or the run's status keys once it has stalled."""
-        goal, shape = self._measures(x)
+        positions): None, or the run's status keys once it has stalled.
+        `residuals`: `slot_residuals` at x, where the caller has them (a block
+        of worlds fits all its swarms in one call)."""
+        goal, shape = self._measures(x, residuals)
         # While the leader advances the shape may give way (a single file
         # through a gap): the shape is judged from where the leader last advanced.
         if self.best is None or goal < self.best[0] - PROGRESS_DISTANCE:

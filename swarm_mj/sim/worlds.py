@@ -40,6 +40,7 @@ from swarm_mj.scenario import Scenario
 from swarm_mj.sim.contacts import ContactCounter
 from swarm_mj.sim.faults import Wind
 from swarm_mj.sim.kernels import OK, UNSTABLE
+from swarm_mj.sim.metrics import slot_residuals
 from swarm_mj.sim.models import model as get_model
 from swarm_mj.sim.physical import (
     RECORD_HZ,
@@ -289,9 +290,10 @@ class _Block:
                 is not None
             ):
                 raise _Alone
-            for w in self.worlds:
-                if not w.finished:
-                    self._reached(w, k)
+            running = [w for w in self.worlds if not w.finished]
+            residuals = self._slot_residuals(running)
+            for w in running:
+                self._reached(w, k, residuals.get(id(w)))
             if all(w.finished for w in self.worlds):
                 break
         wall = (time.perf_counter() - t_loop) / len(self.worlds)
@@ -353,12 +355,26 @@ class _Block:
             if not w.finished and (data.ncon or w.contacts.previous):
                 w.contacts.update(data, step, self.live[w.agents])
 
-    def _reached(self, w: _World, k: int) -> None:
+    def _slot_residuals(self, running: list[_World]) -> dict[int, np.ndarray]:
+        """The stall watches' slot residuals of the `running` worlds, fitted in
+        one call for all (`metrics.slot_residuals`, each world's own bits):
+        {id(world): (N,) m}."""
+        fitted = [w for w in running if w.watch is not None and w.watch.fits_slots]
+        if not fitted:
+            return {}
+        residuals = slot_residuals(
+            np.stack([self.data.qpos[self.pos_idx[w.agents]] for w in fitted]),
+            np.stack([w.planner.slots for w in fitted]),
+            np.stack([w.planner.active for w in fitted]),
+        )
+        return {id(w): r for w, r in zip(fitted, residuals, strict=True)}
+
+    def _reached(self, w: _World, k: int, residuals: np.ndarray | None = None) -> None:
         position = self.data.qpos[self.pos_idx[w.agents]]
         w.record.reached(k, position, w.planner.active)
         w.done = k + 1
         w.scores = self.loop.accumulators(w.agents.start)
-        stalled = None if w.watch is None else w.watch.update(w.done, position)
+        stalled = None if w.watch is None else w.watch.update(w.done, position, residuals)
         if stalled is not None:
             w.status = with_earlier(stalled, w.status)
             self._end(w)
