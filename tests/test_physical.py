@@ -593,3 +593,24 @@ def test_contacts_of_one_step_are_counted_once_each_in_mujocos_order():
     ]
     counter.update(_FakeContacts(pairs), 2, live)  # the same contacts go on: nothing new
     assert sum(counter.counts.values()) == 3
+
+
+def test_a_vehicle_file_changed_between_runs_is_read_again(tmp_path):
+    # The set-up keeps a file's parameters while it is unchanged; a file
+    # rewritten in place (another vehicle, same path) is read afresh.
+    import os
+
+    from models.generate import random_spec, write_vehicle
+    from swarm_mj.sim.physical import vehicle_of
+
+    path = write_vehicle(random_spec(3), tmp_path / "a")
+    s = load_scenario("formation-square", overrides=[f"swarm.vehicle={path}"])
+    first = vehicle_of(s)
+    assert vehicle_of(s) is first  # kept
+    assert not first.thrust_max.flags.writeable  # shared, so read-only
+    other = write_vehicle(random_spec(20), tmp_path / "b")
+    os.replace(other, path)
+    again = vehicle_of(s)
+    fresh = vehicle_params(mujoco.MjModel.from_xml_path(str(path)))
+    assert again.mass == fresh.mass != first.mass
+    np.testing.assert_array_equal(again.thrust_max, fresh.thrust_max)
