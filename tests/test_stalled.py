@@ -347,6 +347,36 @@ def test_a_gap_narrower_than_twice_the_safety_distance_is_named(tmp_path, obstac
     assert "held_by" not in wide and not any("stalled" in w for w in wide["warnings"])
 
 
+@pytest.mark.parametrize("safety, warned", [(1.0, True), (0.81, True), (0.79, False), (0.5, False)])
+def test_a_run_warns_of_listed_obstacles_too_close_for_a_waypoint_between(tmp_path, safety, warned):
+    # Judged on the scenario alone, before the flight: the 1.6 m gap against 2 x safety.
+    s = swarm_mj.load_scenario(gapped(tmp_path, BOXES, safety=safety))
+    warnings = swarm_mj.simulate(s.replace(iterations=2), "ideal").metrics["warnings"]
+    named = [w for w in warnings if "between which the safety filter" in w]
+    assert bool(named) == warned, named
+    if named:
+        assert f"({2 * safety:g} m)" in named[0] and "south and obstacle1 1.60 m" in named[0]
+
+
+def test_the_gap_warning_names_the_narrowest_and_counts_the_rest(tmp_path):
+    # Six posts in a row 0.3, 0.4, ..., 0.7 m apart, and two that touch (no gap).
+    posts = [0.0]
+    for gap in (0.3, 0.4, 0.5, 0.6, 0.7, 0.0):
+        posts.append(posts[-1] + 1.0 + gap)
+    obstacles = "".join(
+        f'[[obstacles]]\nkind = "box"\nname = "p{i}"\ncenter = [0.0, {y}, 2.5]\n'
+        "size = [1.0, 1.0, 5.0]\n"
+        for i, y in enumerate(posts)
+    )
+    s = swarm_mj.load_scenario(gapped(tmp_path, obstacles, safety=0.5))
+    (w,) = [
+        w
+        for w in swarm_mj.simulate(s.replace(iterations=2), "ideal").metrics["warnings"]
+        if "between which" in w
+    ]
+    assert w.endswith("p0 and p1 0.30 m, p1 and p2 0.40 m, p2 and p3 0.50 m (and 2 more)"), w
+
+
 def test_the_planned_route_the_warning_names_goes_round_the_gap(tmp_path):
     m = swarm_mj.simulate(gapped(tmp_path, BOXES, safety=1.0, route="planned"), "ideal").metrics
     assert m["status"] == "ok" and m["goal_reached"]

@@ -21,13 +21,13 @@ from swarm_mj.planning import leader, repulsion, topology
 from swarm_mj.planning.formations import desired_distances, pattern_offsets
 from swarm_mj.planning.interface import Observation, StepError, waypoints_of
 from swarm_mj.planning.methods import METHODS, method, method_name
-from swarm_mj.planning.obstacles import ObstacleSet, nearest_points, push_out
+from swarm_mj.planning.obstacles import ObstacleSet, gaps, nearest_points, push_out
 from swarm_mj.planning.route import Route
 from swarm_mj.planning.topology import Graph, JointConnectivity
 from swarm_mj.planning.trajectories import step_towards, trajectory_point
 
 if TYPE_CHECKING:  # the planning layer reads scenarios but does not load them
-    from swarm_mj.scenario import Scenario
+    from swarm_mj.scenario import Obstacle, Scenario
 
 # Rounds of the safety filter (agent separation, then obstacle margin).
 _FILTER_ROUNDS = 3
@@ -79,6 +79,43 @@ def obstacle_set(scenario: Scenario, *, known_only: bool = True) -> ObstacleSet:
         cyl_radius=np.array([o.radius for o in cyls], float),
         cyl_half_height=np.array([o.height for o in cyls], float) / 2.0,
     )
+
+
+def _known_in_order(scenario: Scenario) -> list[tuple[int, Obstacle]]:
+    """(index in `scenario.all_obstacles`, obstacle) of the known ones, in
+    `obstacle_set`'s order: boxes, then cylinders."""
+    known = [(k, o) for k, o in enumerate(scenario.all_obstacles) if o.known]
+    return [(k, o) for kind in ("box", "cylinder") for k, o in known if o.kind == kind]
+
+
+def obstacle_names(scenario: Scenario) -> list[str]:
+    """The known obstacles' names in `obstacle_set`'s order, as the scene
+    names them: an unnamed one `obstacle<k>`, k its index in
+    `scenario.all_obstacles`."""
+    return [o.name or f"obstacle{k}" for k, o in _known_in_order(scenario)]
+
+
+# m: obstacles nearer each other than this touch (a wall of boxes placed by
+# arithmetic is apart by the rounding of its coordinates), and leave no gap.
+TOUCHING = 1e-6
+# Above this many listed obstacles their pairs are not checked for gaps (the
+# check is O(M^2) in memory); generated fields check their own gaps.
+GAP_CHECK_MAX = 300
+
+
+def narrow_gaps(scenario: Scenario, width: float) -> list[tuple[str, str, float]]:
+    """(name, name, m) for each two known listed obstacles (`[[obstacles]]`,
+    not fields) closer than `width` m but not touching, narrowest first."""
+    order = _known_in_order(scenario)
+    listed = np.flatnonzero([k < len(scenario.obstacles) for k, _ in order])
+    if not 2 <= listed.size <= GAP_CHECK_MAX:
+        return []
+    names = obstacle_names(scenario)
+    apart = gaps(obstacle_set(scenario), listed)
+    a, b = np.triu_indices(listed.size, 1)
+    shut = np.flatnonzero((apart[a, b] > TOUCHING) & (apart[a, b] < width))
+    shut = shut[np.argsort(apart[a[shut], b[shut]], kind="stable")]
+    return [(names[listed[a[k]]], names[listed[b[k]]], float(apart[a[k], b[k]])) for k in shut]
 
 
 class Planner:

@@ -13,7 +13,7 @@ import numpy as np
 from swarm_mj.common.errors import UserClassError
 from swarm_mj.common.files import staged_folder
 from swarm_mj.common.progress import Progress
-from swarm_mj.planning.planner import Planner, obstacle_set
+from swarm_mj.planning.planner import Planner, narrow_gaps, obstacle_set
 from swarm_mj.planning.trajectories import duration
 from swarm_mj.scenario import Scenario, ScenarioError, load_scenario
 from swarm_mj.scenario.vehicle_size import vehicle_radius as read_vehicle_radius
@@ -424,6 +424,25 @@ def _obstacles_named(names: list[str]) -> str:
     return ("obstacle " if len(names) == 1 else "obstacles ") + ", ".join(names)
 
 
+GAPS_NAMED = 3  # the narrowest gaps a warning names
+
+
+def gap_warnings(scenario: Scenario) -> list[str]:
+    """Listed obstacles closer to each other than twice the safety distance:
+    the safety filter keeps every waypoint that far from each, so no waypoint
+    passes between them (generated fields refuse such gaps themselves)."""
+    safety = scenario.swarm.safety_distance
+    shut = narrow_gaps(scenario, 2.0 * safety)
+    if not shut:
+        return []
+    named = ", ".join(f"{a} and {b} {w:.2f} m" for a, b, w in shut[:GAPS_NAMED])
+    more = f" (and {len(shut) - GAPS_NAMED} more)" if len(shut) > GAPS_NAMED else ""
+    return [
+        f"known obstacles closer together than twice swarm.safety_distance ({2 * safety:g} m), "
+        f"between which the safety filter leaves no room for a waypoint: {named}{more}"
+    ]
+
+
 def stall_warnings(scenario: Scenario, metrics: dict[str, Any]) -> list[str]:
     """Why a stalled run's leader is held, where the scenario can say: a gap
     the safety filter shuts, or a straight route into obstacles."""
@@ -470,6 +489,7 @@ def run_warnings(scenario: Scenario, model: str, metrics: dict[str, Any]) -> lis
             "guaranteed there (faults.connectivity_horizon)"
         )
     out += get_model(model).warnings(scenario)
+    out += gap_warnings(scenario)
     out += stall_warnings(scenario, metrics)
     applied = metrics.get("measurement_delay_s")
     if applied is not None and abs(applied - f.measurement_delay) > 1e-12:

@@ -41,7 +41,7 @@ from __future__ import annotations
 import numpy as np
 
 from swarm_mj.planning.obstacles import gaps, signed_distances
-from swarm_mj.planning.planner import Planner
+from swarm_mj.planning.planner import TOUCHING, Planner, obstacle_names
 from swarm_mj.scenario import Scenario
 from swarm_mj.sim.metrics import agent_formation_errors, slot_residuals
 
@@ -84,15 +84,7 @@ class StallWatch:
         self.scale = float(desired.min()) if desired.size else 1.0  # m, nearest slots
         self.best: tuple[float, float] | None = None  # (goal distance, shape) at the last progress
         self.last_progress = 0
-        # The known obstacles' names in the planner's order (boxes, then cylinders),
-        # as the scene names them.
-        known = [(k, o) for k, o in enumerate(scenario.all_obstacles) if o.known]
-        self.obstacle_names = [
-            o.name or f"obstacle{k}"
-            for kind in ("box", "cylinder")
-            for k, o in known
-            if o.kind == kind
-        ]
+        self.obstacle_names = obstacle_names(scenario)  # in the planner's order
 
     @classmethod
     def of(cls, scenario: Scenario, planner: Planner) -> StallWatch | None:
@@ -207,7 +199,7 @@ class StallWatch:
         out: dict = {"held_by": [self.obstacle_names[i] for i in near]}
         width = gaps(obstacles, near)
         a, b = np.triu_indices(near.size, 1)
-        shut = np.flatnonzero((width[a, b] > 0.0) & (width[a, b] < 2.0 * safety))
+        shut = np.flatnonzero((width[a, b] > TOUCHING) & (width[a, b] < 2.0 * safety))
         if shut.size:
             k = shut[np.argmin(d[near[a[shut]]] + d[near[b[shut]]])]
             out["narrow_gap"] = {
