@@ -377,6 +377,31 @@ def test_the_gap_warning_names_the_narrowest_and_counts_the_rest(tmp_path):
     assert w.endswith("p0 and p1 0.30 m, p1 and p2 0.40 m, p2 and p3 0.50 m (and 2 more)"), w
 
 
+@pytest.mark.parametrize("cell", [1.0, 1.2, 1.4])
+def test_maze_blocks_that_touch_leave_no_gap_to_name(cell):
+    # A maze's blocks touch; by their rounded coordinates they are 1e-15 m
+    # apart. A leader held in its dead-end cell is held by blocks, not at a gap.
+    import tomllib
+
+    from swarm_mj.planning.planner import Planner, obstacle_set
+    from swarm_mj.sim.stall import StallWatch
+
+    raw = tomllib.loads(WALLED.format(iterations=10, stall_time=5.0, seed=0, agents=4))
+    raw.pop("obstacles")
+    grid = "#####\n#.#.#\n#####\n"
+    raw["obstacle_fields"] = [
+        {"kind": "maze", "origin": [-3.1, 6.3, 0.0], "grid": grid, "cell": cell}
+    ]
+    s = from_dict(raw)
+    apart = gaps(obstacle_set(s), np.arange(len(s.all_obstacles)))
+    assert np.any((apart > 0) & (apart < 1e-9))  # the rounding the check must see through
+    start = np.random.default_rng(0).uniform(-1, 1, (s.agents, 3)) + [-8.0, 0.0, 1.5]
+    watch = StallWatch(s, Planner(s, start, np.random.default_rng(0)))
+    cell_centre = np.array([-3.1 + 1.5 * cell, 6.3 + 1.5 * cell, 1.5])  # the first open cell
+    held = watch._held_by(cell_centre)
+    assert len(held["held_by"]) >= 3 and "narrow_gap" not in held, held
+
+
 def test_the_planned_route_the_warning_names_goes_round_the_gap(tmp_path):
     m = swarm_mj.simulate(gapped(tmp_path, BOXES, safety=1.0, route="planned"), "ideal").metrics
     assert m["status"] == "ok" and m["goal_reached"]

@@ -89,9 +89,9 @@ def _known_in_order(scenario: Scenario) -> list[tuple[int, Obstacle]]:
 
 
 def obstacle_names(scenario: Scenario) -> list[str]:
-    """The known obstacles' names in `obstacle_set`'s order, as the scene
-    names them: an unnamed one `obstacle<k>`, k its index in
-    `scenario.all_obstacles`."""
+    """The known obstacles' names in `obstacle_set`'s order: each one's
+    `name`, or for an unnamed one `obstacle<k>`, the scene's name of its geom
+    (k its index in `scenario.all_obstacles`)."""
     return [o.name or f"obstacle{k}" for k, o in _known_in_order(scenario)]
 
 

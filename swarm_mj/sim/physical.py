@@ -167,17 +167,20 @@ def vehicle_of(scenario: Scenario) -> VehicleParams:
         )
     try:
         stat = path.stat()
-        return _vehicle_file_params(str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+        key = (stat.st_ino, stat.st_mtime_ns, stat.st_ctime_ns, stat.st_size)
+        return _vehicle_file_params(str(path.resolve()), key)
     except VehicleError as exc:
         raise ScenarioError(f"{scenario.source}: swarm.vehicle: {path}: {exc}") from None
 
 
 @functools.lru_cache(maxsize=32)
-def _vehicle_file_params(path: str, mtime_ns: int, size: int) -> VehicleParams:
+def _vehicle_file_params(path: str, stat: tuple[int, ...]) -> VehicleParams:
     """`vehicle_params` of the MJCF file at `path`, kept while the file is
-    unchanged (its time and size in the key): a run's set-up reads it twice,
-    and a block of worlds per world (2 ms each: 11% of a block's wall time at
-    64 worlds of 4). Its arrays are read-only, as they are shared."""
+    unchanged (`stat`: its inode, modification and change times and size): a
+    run's set-up reads it twice, and a block of worlds per world (2 ms each:
+    11% of a block's wall time at 64 worlds of 4). A change to a file it
+    includes, not to it, is not seen within one process. Its arrays are
+    read-only, as they are shared."""
     import mujoco
 
     params = vehicle_params(mujoco.MjModel.from_xml_path(path))

@@ -57,7 +57,7 @@ REFORMED = 0.05
 # distances of it: the safety filter keeps its waypoint one away, and a vehicle
 # hovers about its waypoint.
 HELD_SHARE = 1.5
-HELD_NAMED = 4  # at most this many obstacles named, nearest first
+HELD_NAMED = 4  # at most this many obstacles named in held_by, nearest first
 
 
 def arrival_radius(scenario: Scenario, slots: np.ndarray, leader: int) -> float:
@@ -195,9 +195,9 @@ class StallWatch:
         near = np.flatnonzero(d <= HELD_SHARE * safety)
         if not near.size:
             return {}
-        near = near[np.argsort(d[near], kind="stable")][:HELD_NAMED]
-        out: dict = {"held_by": [self.obstacle_names[i] for i in near]}
-        width = gaps(obstacles, near)
+        near = near[np.argsort(d[near], kind="stable")]
+        out: dict = {"held_by": [self.obstacle_names[i] for i in near[:HELD_NAMED]]}
+        width = gaps(obstacles, near)  # every near one: a gap may be the fifth's
         a, b = np.triu_indices(near.size, 1)
         shut = np.flatnonzero((width[a, b] > TOUCHING) & (width[a, b] < 2.0 * safety))
         if shut.size:
