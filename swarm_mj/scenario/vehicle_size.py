@@ -46,12 +46,19 @@ def collision_radius(mjcf_path: str) -> float:
     return float(np.max(np.linalg.norm(rel, axis=1) + model.geom_rbound[geoms]))
 
 
-def vehicle_radius(vehicle: str, source: str) -> float:
-    """`collision_radius` of the scenario's `swarm.vehicle` (a built-in name or a
-    path); a one-line ScenarioError naming the field for a missing or bad file."""
+def vehicle_file(vehicle: str, source: str) -> Path:
+    """The MJCF file of `swarm.vehicle` (a built-in name or a path); a
+    one-line ScenarioError naming the field where there is none."""
     path = vehicle_path(vehicle)
     if not path.is_file():
         raise ScenarioError(f"{source}: swarm.vehicle: no such vehicle or MJCF file: {path}")
+    return path
+
+
+def vehicle_radius(vehicle: str, source: str) -> float:
+    """`collision_radius` of the scenario's `swarm.vehicle` (a built-in name or a
+    path); a one-line ScenarioError naming the field for a missing or bad file."""
+    path = vehicle_file(vehicle, source)
     try:
         return collision_radius(str(path.resolve()))
     except ValueError as exc:  # MuJoCo's compile errors span lines: keep one

@@ -31,7 +31,7 @@ from swarm_mj.planning.interface import Observation
 from swarm_mj.planning.methods import METHODS
 from swarm_mj.planning.planner import PlannerStep, speed_bound
 from swarm_mj.scenario import Scenario, ScenarioError
-from swarm_mj.scenario.vehicle_size import vehicle_radius
+from swarm_mj.scenario.vehicle_size import vehicle_file, vehicle_radius
 from swarm_mj.sim.contacts import ContactCounter
 from swarm_mj.sim.faults import Sensor, Wind
 from swarm_mj.sim.kernels import FLIPPED, OK, UNSTABLE, FlightLoop
@@ -160,11 +160,7 @@ def vehicle_of(scenario: Scenario) -> VehicleParams:
     """The parameters of the scenario's vehicle MJCF (controllers/vehicle.py);
     a one-line ScenarioError naming swarm.vehicle for one the controllers
     cannot fly."""
-    path = vehicle_path(scenario.swarm.vehicle)
-    if not path.is_file():
-        raise ScenarioError(
-            f"{scenario.source}: swarm.vehicle: no such vehicle or MJCF file: {path}"
-        )
+    path = vehicle_file(scenario.swarm.vehicle, scenario.source)
     try:
         stat = path.stat()
         key = (stat.st_ino, stat.st_mtime_ns, stat.st_ctime_ns, stat.st_size)
