@@ -71,32 +71,34 @@ def gaps(obstacles: ObstacleSet, index: np.ndarray) -> np.ndarray:
     grown by a radius r (a box: r = 0; a cylinder: h = 0), and two such are
     apart by the rectangles' distance less both radii.
     """
-    b = len(obstacles.box_center)
-    index = np.asarray(index, dtype=int)
-    is_box = index < b
     c = len(obstacles.cyl_center)
-    box, cyl = np.clip(index, 0, max(b - 1, 0)), np.clip(index - b, 0, max(c - 1, 0))
-    zero = np.zeros(index.shape)
-
-    def pick(box_values, cyl_values):
-        from_box = box_values[box] if b else zero
-        from_cyl = cyl_values[cyl] if c else zero
-        return np.where(is_box, from_box, from_cyl)
-
-    centre = np.stack(
-        [pick(obstacles.box_center[:, k], obstacles.cyl_center[:, k]) for k in range(3)], axis=1
-    )
-    half = np.stack(
-        [pick(obstacles.box_half[:, k], np.zeros(c)) for k in range(2)]
-        + [pick(obstacles.box_half[:, 2], obstacles.cyl_half_height)],
-        axis=1,
-    )
-    radius = pick(np.zeros(b), obstacles.cyl_radius)
+    index = np.asarray(index, dtype=int)
+    centre = np.concatenate([obstacles.box_center, obstacles.cyl_center])[index]
+    cyl_half = np.column_stack([np.zeros((c, 2)), obstacles.cyl_half_height])
+    half = np.concatenate([obstacles.box_half, cyl_half])[index]
+    radius = np.concatenate([np.zeros(len(obstacles.box_center)), obstacles.cyl_radius])[index]
     apart = np.maximum(
         np.abs(centre[:, None, :] - centre[None, :, :]) - half[:, None, :] - half[None, :, :], 0.0
     )  # (K, K, 3): per axis, how far the prisms' extents are apart
     planar = np.hypot(apart[..., 0], apart[..., 1]) - radius[:, None] - radius[None, :]
     return np.hypot(np.maximum(planar, 0.0), apart[..., 2])
+
+
+# m: obstacles nearer each other than this touch (a wall of boxes placed by
+# arithmetic is apart by the rounding of its coordinates), and leave no gap.
+TOUCHING = 1e-6
+
+
+def narrow_pairs(
+    obstacles: ObstacleSet, index: np.ndarray, width: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(i, j, m): the pairs of the obstacles `index` (entries of it, i < j in
+    its order) whose `gaps` are below `width` m but that do not touch."""
+    index = np.asarray(index, dtype=int)
+    apart = gaps(obstacles, index)
+    a, b = np.triu_indices(index.size, 1)
+    shut = (apart[a, b] > TOUCHING) & (apart[a, b] < width)
+    return index[a[shut]], index[b[shut]], apart[a[shut], b[shut]]
 
 
 def _none(x: np.ndarray):

@@ -21,7 +21,7 @@ from swarm_mj.planning import leader, repulsion, topology
 from swarm_mj.planning.formations import desired_distances, pattern_offsets
 from swarm_mj.planning.interface import Observation, StepError, waypoints_of
 from swarm_mj.planning.methods import METHODS, method, method_name
-from swarm_mj.planning.obstacles import ObstacleSet, gaps, nearest_points, push_out
+from swarm_mj.planning.obstacles import ObstacleSet, narrow_pairs, nearest_points, push_out
 from swarm_mj.planning.route import Route
 from swarm_mj.planning.topology import Graph, JointConnectivity
 from swarm_mj.planning.trajectories import step_towards, trajectory_point
@@ -92,12 +92,13 @@ def obstacle_names(scenario: Scenario) -> list[str]:
     """The known obstacles' names in `obstacle_set`'s order: each one's
     `name`, or for an unnamed one `obstacle<k>`, the scene's name of its geom
     (k its index in `scenario.all_obstacles`)."""
-    return [o.name or f"obstacle{k}" for k, o in _known_in_order(scenario)]
+    return [_name(k, o) for k, o in _known_in_order(scenario)]
 
 
-# m: obstacles nearer each other than this touch (a wall of boxes placed by
-# arithmetic is apart by the rounding of its coordinates), and leave no gap.
-TOUCHING = 1e-6
+def _name(k: int, o: Obstacle) -> str:
+    return o.name or f"obstacle{k}"
+
+
 # Above this many listed obstacles their pairs are not checked for gaps (the
 # check is O(M^2) in memory); generated fields check their own gaps.
 GAP_CHECK_MAX = 300
@@ -110,12 +111,9 @@ def narrow_gaps(scenario: Scenario, width: float) -> list[tuple[str, str, float]
     listed = np.flatnonzero([k < len(scenario.obstacles) for k, _ in order])
     if not 2 <= listed.size <= GAP_CHECK_MAX:
         return []
-    names = obstacle_names(scenario)
-    apart = gaps(obstacle_set(scenario), listed)
-    a, b = np.triu_indices(listed.size, 1)
-    shut = np.flatnonzero((apart[a, b] > TOUCHING) & (apart[a, b] < width))
-    shut = shut[np.argsort(apart[a[shut], b[shut]], kind="stable")]
-    return [(names[listed[a[k]]], names[listed[b[k]]], float(apart[a[k], b[k]])) for k in shut]
+    names = [_name(k, o) for k, o in order]
+    i, j, apart = narrow_pairs(obstacle_set(scenario), listed, width)
+    return [(names[i[k]], names[j[k]], float(apart[k])) for k in np.argsort(apart, kind="stable")]
 
 
 class Planner:

@@ -40,8 +40,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_mj.planning.obstacles import gaps, signed_distances
-from swarm_mj.planning.planner import TOUCHING, Planner, obstacle_names
+from swarm_mj.planning.obstacles import narrow_pairs, signed_distances
+from swarm_mj.planning.planner import Planner, obstacle_names
 from swarm_mj.scenario import Scenario
 from swarm_mj.sim.metrics import agent_formation_errors, slot_residuals
 
@@ -197,13 +197,12 @@ class StallWatch:
             return {}
         near = near[np.argsort(d[near], kind="stable")]
         out: dict = {"held_by": [self.obstacle_names[i] for i in near[:HELD_NAMED]]}
-        width = gaps(obstacles, near)  # every near one: a gap may be the fifth's
-        a, b = np.triu_indices(near.size, 1)
-        shut = np.flatnonzero((width[a, b] > TOUCHING) & (width[a, b] < 2.0 * safety))
-        if shut.size:
-            k = shut[np.argmin(d[near[a[shut]]] + d[near[b[shut]]])]
+        # Every near one: a gap may be the fifth's.
+        i, j, width = narrow_pairs(obstacles, near, 2.0 * safety)
+        if width.size:
+            k = np.argmin(d[i] + d[j])
             out["narrow_gap"] = {
-                "between": [self.obstacle_names[near[a[k]]], self.obstacle_names[near[b[k]]]],
-                "width_m": round(float(width[a[k], b[k]]), 9),
+                "between": [self.obstacle_names[i[k]], self.obstacle_names[j[k]]],
+                "width_m": round(float(width[k]), 9),
             }
         return out
