@@ -22,8 +22,8 @@ per-vehicle state is one structured array (N,) of `STATE`, whose fields are
 the laws' own; the gains and limits one record of `CONSTANTS`, filled from
 the designs and the controller modules' limits when the run begins; the run's
 accumulators one record of `SCALARS`. Compiled once per machine and cached
-(numba's cache=True, with a stamp that covers the laws' files): the first run
-on a fresh install compiles for about a minute of CPU (63 s on a 2-core AMD
+(numba's cache=True, with a stamp that covers the laws' files): the first
+physical run on a fresh install compiles for about 20 s (22 s on a 2-core AMD
 EPYC, see docs/performance.md), later processes load it in well under one.
 """
 
@@ -141,10 +141,13 @@ def step(b, score, control, use_measured, check, controller):
     return _step(b, score, control, use_measured, check, controller, work, rot)
 
 
-@_inlined
+@_compiled
 def _step(b, score, control, use_measured, check, controller, work, rot):
-    """`step`'s body, on the caller's scratch arrays. The laws are inlined: a
-    call passing a dozen arrays costs their reference counts."""
+    """`step`'s body, on the caller's scratch arrays. The laws are inlined
+    into it (a call per vehicle passing a dozen arrays would cost their
+    reference counts); it is called, once per physics step, by `step` and
+    `fly`: inlined into both it was compiled twice, 79 s of a fresh install's
+    first run instead of 22 (docs/performance.md)."""
     qpos, qvel, xfrc, adr, st = b.qpos, b.qvel, b.xfrc, b.adr, b.state
     sc = b.scalars[0]
     c = b.constants[0]
@@ -290,13 +293,16 @@ def fly(b, m, wind, first, steps, step0, record_every, touching, check, controll
     rot = np.empty((3, 3))
     xfrc, bodies, contacts = b.xfrc, m.bodies, m.contacts
     last = steps - 1
+    # True and False, typed as booleans rather than as the literals: `_step` is
+    # then compiled once, for `step` (whose flags come from Python) and here.
+    scored, unmeasured = steps > 0, steps < 0
     for s in range(first, steps):
         if wind.shape[0]:
             for i in range(bodies.shape[0]):
                 for a in range(3):
                     xfrc[bodies[i], a] += wind[s, i, a]
         _call_mj_step(m.mj_step, m.model, m.data)
-        code, agent = _step(b, True, s < last, False, check, controller, work, rot)
+        code, agent = _step(b, scored, s < last, unmeasured, check, controller, work, rot)
         if code == UNSTABLE:
             return s, code, agent
         number = step0 + s + 1
