@@ -16,7 +16,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import control
 import mujoco
 import numpy as np
 
@@ -97,6 +96,8 @@ def design_lqr(model: mujoco.MjModel, tolerances: LQRTolerances = LQRTolerances(
         )
     )
     r = np.diag((t.thrust * hover) ** -2.0)
+    import control  # here: importing it (and scipy.signal) takes 2 s, paid by a design only
+
     k, s, poles = control.dlqr(a, b, q, r)
     # Integral action as slow as the PID's: a zero INTEGRAL_SLOWDOWN times
     # slower than the slowest closed-loop pole, so it removes steady offsets
