@@ -1,6 +1,7 @@
 """The experiment scripts and the demo, run headless as a user would, at low
 resolution and a few iterations."""
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -43,21 +44,17 @@ def test_the_experiments_cover_the_papers_seven_scenarios_and_aggregation():
     }
 
 
-@pytest.mark.parametrize("name", list(EXPERIMENTS))
-def test_script_runs_headless_and_writes_everything(tmp_path, name):
-    help_ = _script(name, "--help", cwd=tmp_path)
-    assert help_.returncode == 0 and "--no-video" in help_.stdout
-    out = _script(name, "--out", "o", "--controller", "lqr", *QUICK, cwd=tmp_path)
-    assert out.returncode == 0, out.stderr
-    root = tmp_path / "o"
-    index = (root / "README.md").read_text()
+def _check_experiment(root, name, index, controllers, seconds, speed):
+    """The experiment `name`'s files under `root`, flown for `seconds` with
+    `controllers`, its videos (the LQR flight's) at `speed`, linked from `index`."""
     experiment = EXPERIMENTS[name]
+    labels = ["ideal", *(f"physical-{c}" for c in controllers)]
     for scenario in experiment.scenarios:
         folder = root / scenario
         data = json.loads((folder / "comparison.json").read_text())
-        assert list(data["runs"]) == ["ideal", "physical-lqr"]
+        assert list(data["runs"]) == labels
         assert f"({scenario}/report.md)" in index
-        for run in ("ideal", "physical-lqr"):
+        for run in labels:
             assert (folder / run / "metrics.json").is_file()
             assert (folder / run / "trajectory.npz").is_file()
             assert (folder / run / "trajectories.png").stat().st_size > 0
@@ -71,10 +68,27 @@ def test_script_runs_headless_and_writes_everything(tmp_path, name):
             reader = imageio.get_reader(folder / "physical-lqr" / c)
             frames = [f for f in reader]
             reader.close()
-            # 12 iterations of 0.1 s at 5 fps, at the experiment's playback speed
-            assert len(frames) == int(1.2 * 5 / experiment.speed + 1e-9) + 1
+            # the flight at 5 fps, at the playback speed
+            assert len(frames) == int(seconds * 5 / speed + 1e-9) + 1
             assert frames[0].shape == (48, 64, 3)
             assert f"({scenario}/physical-lqr/{c})" in index
+
+
+@pytest.mark.parametrize("name", list(EXPERIMENTS))
+def test_every_script_has_its_help(tmp_path, name):
+    help_ = _script(name, "--help", cwd=tmp_path)
+    assert help_.returncode == 0 and "--no-video" in help_.stdout
+
+
+def test_a_script_runs_headless_and_writes_everything(tmp_path):
+    """The corridor's script (two cameras); every experiment's files are checked
+    in the demo's output below, which runs them all."""
+    out = _script("corridor", "--out", "o", "--controller", "lqr", *QUICK, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    root = tmp_path / "o"
+    index = (root / "README.md").read_text()
+    # 12 iterations of 0.1 s
+    _check_experiment(root, "corridor", index, ["lqr"], 1.2, EXPERIMENTS["corridor"].speed)
     assert not list(tmp_path.glob(".o.*")), "a staging folder was left behind"
 
 
@@ -146,7 +160,20 @@ def s_folder(scenario):
     return next(name for name, e in EXPERIMENTS.items() if scenario in e.scenarios)
 
 
-def test_demo_writes_an_index_that_links_every_file(tmp_path):
+DEMO = pytest.mark.xdist_group("demo")  # one worker runs the demo once for these tests
+DEMO_ITERATIONS = 8
+
+
+def _demo_script():
+    spec = importlib.util.spec_from_file_location("demo_script", ROOT / "scripts" / "demo.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    cwd = tmp_path_factory.mktemp("demo")
     out = _script(
         "demo",
         "--out",
@@ -154,12 +181,26 @@ def test_demo_writes_an_index_that_links_every_file(tmp_path):
         "--seeds",
         "2",
         "--iterations",
-        "8",
+        str(DEMO_ITERATIONS),
         *SMALL_VIDEO,
-        cwd=tmp_path,
+        cwd=cwd,
     )
     assert out.returncode == 0, out.stderr
-    root = tmp_path / "r"
+    return cwd / "r"
+
+
+@DEMO
+@pytest.mark.parametrize("name", list(EXPERIMENTS))
+def test_the_demo_writes_every_experiment_s_files(demo, name):
+    index = (demo / name / "README.md").read_text()
+    seconds = DEMO_ITERATIONS * 0.1
+    speed = _demo_script().DEMO_SPEED[name]
+    _check_experiment(demo / name, name, index, list(CONTROLLERS), seconds, speed)
+
+
+@DEMO
+def test_demo_writes_an_index_that_links_every_file(demo):
+    root = demo
     index = (root / "README.md").read_text()
     for scenario in PAPER_SCENARIOS:
         # one row of the deviation table per controller

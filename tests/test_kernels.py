@@ -48,6 +48,12 @@ def _random_states(rng, n, count, start):
         yield qpos, qvel
 
 
+def _warning_counts(model):
+    """MuJoCo's warning counts as a run binds them (`data.warning.number`, a
+    strided view): an array of another layout would compile the step again."""
+    return mujoco.MjData(model).warning.number
+
+
 def _loop(controller, model, start, adr, dt, amax):
     params = vehicle_params(model)
     return kernels.FlightLoop(
@@ -84,7 +90,7 @@ def test_the_compiled_step_composes_the_laws_as_the_numpy_api_does(vehicle, cont
     loop.set_live(live)
 
     xfrc = np.zeros((N + 1, 6))
-    warnings = np.zeros(8, dtype=np.int32)
+    warnings = _warning_counts(model)
     sq_err, samples, far = 0.0, 0, 0
     states = _random_states(rng, N, 3 * (STEPS + 1), start)
     for _ in range(3):
@@ -139,7 +145,7 @@ def test_a_swarm_hovering_on_its_reference_stays_at_hover(controller):
     qpos = np.concatenate([np.r_[p, 1.0, 0.0, 0.0, 0.0] for p in start])
     qvel = np.zeros(6 * n)
     xfrc = np.zeros((n, 6))
-    loop.bind(qpos, qvel, xfrc, np.zeros(8, dtype=np.int32))
+    loop.bind(qpos, qvel, xfrc, _warning_counts(model))
     for _ in range(5):
         loop.step(score=True, control=True, measured=False, check=True)
         weight = params.mass * params.gravity

@@ -412,7 +412,9 @@ def _failure(state, n, reference=None):
         "pid", design_pid(params), params, start, adr, 0.002, 0.1, 1.5, 5.0,
         far=0.15, runaway_speed=50.0, runaway_distance=10.0,
     )  # fmt: skip
-    warnings = np.zeros(8, dtype=np.int32)
+    # MuJoCo's warning counts as a run binds them (a strided view: an array of
+    # another layout would compile the step again)
+    warnings = mujoco.MjData(mujoco.MjModel.from_xml_string("<mujoco/>")).warning.number
     loop.bind(state.qpos, state.qvel, np.zeros((n, 6)), warnings)
     return loop.step(score=True, control=False, measured=False, check=True)
 
