@@ -6,7 +6,9 @@ The cascade, at Crazyflie-like rates:
                               + kdd_z (a_ref - a_measured) on z
                               thrust = m (a + g z) . b3,   b3 desired along a + g z
                               (tilt first, then yaw to zero)
-    attitude loop (physics):  rate_cmd = ka * attitude error            (body frame)
+    attitude loop (physics):  rate_cmd = ka * attitude error + w_ff     (body frame)
+                              w_ff = b3 x jerk_ref / |a + g|, the turn the
+                              reference's jerk asks for (SE(3)'s W_d)
     rate loop (physics):      torque = J (kr (rate_cmd - rate) - kdd d(rate)/dt) + rate x J rate
 
 and the mixer after it. No gain is typed in: each is solved from the closed
@@ -72,7 +74,15 @@ ERROR_LIMITS = {
     "velocity": 1.0,
     "feedforward": 0.5,
     "tilt_acceleration": 0.8,
+    "jerk": 1.0,
 }
+# The reference's jerk fed forward as a body rate (`jerk_turn`) is clipped to
+# ERROR_LIMITS["jerk"] (g/s), the SE(3) law's JERK_LIMIT: it passes a smooth
+# path's and cuts a hand-over's spikes. Without it the cascade's attitude lagged
+# the reference on slow-tilting vehicles: generated vehicles 36 and 99 (2.9 and
+# 1.5 kg, 0.4 m arms, 51-56 ms lag) left 6.1% and 7.5% of samples beyond 0.15 m
+# in tracking-sinusoidal, now 3.1% and 3.3%. At 0.3 g/s the Crazyflie's swarms
+# tracked a little closer but vehicle 99 failed (5.4%); see docs/limitations.md.
 POSITION_RATE = 100.0  # Hz, the Crazyflie's position loop
 LAG_SPEEDUP = 2.0  # pole sum of every channel in units of 1/tau (1 + kdd); 3 was unstable
 # Share of the rotors' angular acceleration authority the rate loop may ask for;
@@ -248,6 +258,9 @@ STATE = [
     ("b3_des", "f8", 3),
     ("last_rate", "f8", 3),
     ("last_vz", "f8"),
+    ("last_ref_a", "f8", 3),  # the reference's acceleration at the last step
+    ("ff_scale", "f8"),  # the fed-forward acceleration's clip factor
+    ("lift", "f8"),  # m/s^2, |a + g| of the position loop's output
 ]
 # The cascade's constants (one record): the gains, and the limits of this
 # module as they are when the record is filled (`fill_constants`).
@@ -271,6 +284,7 @@ CONSTANTS = [
     ("pid_velocity_limit", "f8"),
     ("pid_feedforward_limit", "f8"),  # g
     ("pid_tilt_limit", "f8"),  # g
+    ("pid_jerk_limit", "f8"),  # g/s
     ("pid_integral_speed", "f8"),
     ("pid_integral_limit", "f8"),  # g
 ]
@@ -292,6 +306,7 @@ def fill_constants(record, gains: PIDGains, dt: float) -> None:
     record["pid_velocity_limit"] = ERROR_LIMITS["velocity"]
     record["pid_feedforward_limit"] = ERROR_LIMITS["feedforward"]
     record["pid_tilt_limit"] = ERROR_LIMITS["tilt_acceleration"]
+    record["pid_jerk_limit"] = ERROR_LIMITS["jerk"]
     record["pid_integral_speed"] = INTEGRAL_SPEED
     record["pid_integral_limit"] = INTEGRAL_LIMIT
 
@@ -331,6 +346,7 @@ def pid_position_loop(s, c, pos, vel, first, work):
         bound = c.pid_integral_limit * g / c.pid_ki[a]
         s.integral[a] = clip(integral, -bound, bound)
     k = row_scale(s.ref_a[0], s.ref_a[1], s.ref_a[2], c.pid_feedforward_limit * g)
+    s.ff_scale = k
     ff = work[9]
     acc = work[10]
     for a in range(3):
@@ -351,6 +367,7 @@ def pid_position_loop(s, c, pos, vel, first, work):
     acc[1] *= k
     b = (acc[0], acc[1], acc[2] + g)
     norm = math.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2])
+    s.lift = norm
     for a in range(3):
         s.held_acc[a] = acc[a]
         s.b3_des[a] = b[a] / norm
@@ -394,6 +411,33 @@ def attitude_error(rot, b3_des, err):
 
 
 @inlined
+def jerk_turn(s, c, rot, first, rate_ff, work):
+    """The turn of b3_des the reference's jerk asks for (SE(3)'s W_d,
+    controllers/se3.py): w = b3_des x j / |a + g|, j the change of the
+    fed-forward acceleration over the step, clipped to the jerk limit. Into
+    `rate_ff` (3,) in the body frame; b3_des, held between runs of the
+    position loop, turns with it step by step, so the attitude loop does not
+    pull back what the rate is turning. Scratch rows 11-12."""
+    j = work[11]
+    for a in range(3):
+        j[a] = 0.0 if first else s.ff_scale * (s.ref_a[a] - s.last_ref_a[a]) / c.pid_dt
+        s.last_ref_a[a] = s.ref_a[a]
+    k = row_scale(j[0], j[1], j[2], c.pid_jerk_limit * c.pid_gravity) / s.lift
+    d = s.b3_des
+    w = work[12]  # world frame
+    w[0] = k * (d[1] * j[2] - d[2] * j[1])
+    w[1] = k * (d[2] * j[0] - d[0] * j[2])
+    w[2] = k * (d[0] * j[1] - d[1] * j[0])
+    turn = (w[1] * d[2] - w[2] * d[1], w[2] * d[0] - w[0] * d[2], w[0] * d[1] - w[1] * d[0])
+    for a in range(3):
+        d[a] += c.pid_dt * turn[a]
+    norm = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    for a in range(3):
+        d[a] /= norm
+        rate_ff[a] = rot[0, a] * w[0] + rot[1, a] * w[1] + rot[2, a] * w[2]
+
+
+@inlined
 def pid_update(s, c, pos, rot, vel, rate, run_position, first, out, work):
     """The cascade for vehicle `s`: the wrench (T, tx, ty, tz) into `out` (4,),
     from position, orientation (3, 3), velocity and body rate; the position
@@ -407,11 +451,15 @@ def pid_update(s, c, pos, rot, vel, rate, run_position, first, out, work):
     thrust = c.pid_mass * (
         s.held_acc[0] * rot[0, 2] + s.held_acc[1] * rot[1, 2] + (s.held_acc[2] + g) * rot[2, 2]
     )
+    rate_ff = work[13]
+    jerk_turn(s, c, rot, first, rate_ff, work)
     err = work[11]
     attitude_error(rot, s.b3_des, err)
     alpha = work[12]
     for a in range(3):
         rate_cmd = sqrt_controller(err[a], c.pid_ka[a], c.pid_brake[a])
+        if a < 2:  # the fed-forward turn (no yaw is asked)
+            rate_cmd += rate_ff[a]
         # The gyro's derivative: the angular acceleration the rotors now give.
         last = rate[a] if first else s.last_rate[a]
         value = c.pid_kr[a] * (rate_cmd - rate[a]) - c.pid_kdd * (rate[a] - last) / c.pid_dt

@@ -112,6 +112,35 @@ def test_the_position_loop_runs_at_100_hz():
     assert pid.update(p, eye, zero, zero, moved, zero, zero)[0, 0] > first[0, 0]
 
 
+def test_the_reference_s_jerk_is_fed_forward_as_the_turn_of_the_lift(monkeypatch):
+    """At hover, a reference whose acceleration starts to grow along x at a jerk
+    j asks the body z axis to turn towards x at j / g (pid.jerk_turn: b3 x j /
+    |a + g|): a pitch rate, fed to the rate loop as its command, so the
+    torque about y grows by J kr j / g (and by the attitude loop's share of
+    the step's turn, ka dt of it); without the feed-forward (a jerk limit of
+    0) there is none."""
+    params = vehicle_params(mujoco.MjModel.from_xml_path(str(vehicle_path("crazyflie"))))
+    gains, dt, g = design_pid(params), params.timestep, params.gravity
+    jerk = 0.2 * g  # within the limit (1 g/s)
+    p, zero, eye = np.array([[0.0, 0, 1]]), np.zeros((1, 3)), np.eye(3)[None]
+
+    def pitch_torque():
+        pid = PIDController(gains, 1, dt)
+        pid.update(p, eye, zero, zero, p, zero, zero)  # the position loop's tick
+        a_ref = np.array([[jerk * dt, 0.0, 0.0]])
+        return pid.update(p, eye, zero, zero, p, zero, a_ref)[0]
+
+    fed = pitch_torque()
+    monkeypatch.setitem(ERROR_LIMITS, "jerk", 0.0)
+    plain = pitch_torque()
+    np.testing.assert_allclose(plain[1:], 0.0, atol=1e-15)
+    turn = jerk / g  # rad/s about y
+    expected = params.inertia[1, 1] * gains.rate[1] * turn * (1.0 + gains.attitude[1] * dt)
+    assert fed[2] == pytest.approx(expected, rel=1e-3)
+    assert fed[0] == plain[0]  # the thrust: held from the position loop's tick
+    np.testing.assert_allclose(fed[[1, 3]], 0.0, atol=1e-12)
+
+
 def test_roll_pitch_and_yaw_at_their_limits_at_once_fit_the_rotors(tmp_path):
     """Every corner of the rate loop's limits (+-roll, +-pitch, +-yaw), mixed
     by the inverse allocation, moves each rotor from hover by at most its margin

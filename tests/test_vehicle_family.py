@@ -31,26 +31,9 @@ NAMES = list(CONTROLLERS)
 SEEDS = range(30)
 
 
-# The open swarm failures (docs/limitations.md, "Heavy, lag-heavy vehicles"):
-# more than 5% of samples beyond 0.15 m in tracking-sinusoidal, on vehicles
-# of 1.5-2.9 kg with 0.38-0.40 m arms; all in the slow set. Strict, so a fix
-# shows as XPASS. Each is one seed of a closed loop that is sensitive to it
-# (docs/limitations.md).
-OPEN_SWARM = {
-    (36, "pid"),
-    (99, "pid"),
-}
-
-
 def rotated(seeds, shift=0):
     """Each seed with one controller, the controllers taken in turn."""
     return [(s, NAMES[(s + shift) % len(NAMES)]) for s in seeds]
-
-
-def swarm_cases(cases):
-    """`cases` (seed, controller), the open failures marked xfail."""
-    mark = pytest.mark.xfail(strict=True, reason="far share above 5% (open, issue 15)")
-    return [pytest.param(*c, marks=mark) if c in OPEN_SWARM else c for c in cases]
 
 
 @pytest.fixture(scope="module")
@@ -107,9 +90,7 @@ def test_every_generated_vehicle_hovers_and_steps(seed, controller, folder):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "seed,controller", swarm_cases([(s, c) for s in range(100) for c in NAMES])
-)
+@pytest.mark.parametrize("seed,controller", [(s, c) for s in range(100) for c in NAMES])
 def test_every_generated_vehicle_under_every_controller(seed, controller, folder):
     path = write_vehicle(random_spec(seed), folder)
     row = single_vehicle(path, controller)
@@ -118,7 +99,7 @@ def test_every_generated_vehicle_under_every_controller(seed, controller, folder
 
 
 # Every seed in the swarm, with a controller other than its single-vehicle one.
-@pytest.mark.parametrize("seed,controller", swarm_cases(rotated(SEEDS, shift=1)))
+@pytest.mark.parametrize("seed,controller", rotated(SEEDS, shift=1))
 def test_generated_vehicles_fly_the_swarm_scenarios(seed, controller, folder):
     row = swarm(write_vehicle(random_spec(seed), folder), controller)
     assert not failures(row), (random_spec(seed), row)
