@@ -53,9 +53,7 @@ NEEDS = [
 
 
 def _switched_off(rule: str, monkeypatch) -> None:
-    if rule == "the way it came":  # the file lines up along the leader's heading, as before
-        monkeypatch.setattr(methods.Method, "_file_heading", lambda self, x, v: self.heading.copy())
-    elif rule == "leader starts":  # any agent within range starts the file, as before
+    if rule == "leader starts":  # any agent within range starts the file, as before
         monkeypatch.setattr(methods.Method, "_leader_near", lambda self, obs: True)
     elif rule == "hears forward":
         monkeypatch.setattr(methods.Method, "_file_links", lambda self, graph: graph)
@@ -197,17 +195,18 @@ def test_the_file_lines_up_the_way_the_swarm_came():
         np.testing.assert_array_equal(lead.file_order, [0, 2, 1, 3])
 
 
-def test_a_file_that_lines_up_the_way_it_came_leaves_no_agent_behind_a_box(monkeypatch):
+def test_a_file_that_lines_up_the_way_it_came_leaves_no_agent_behind_a_box():
     """Maze, N = 8, seed 5, PID (the one physical failure of the study's
     seeds 0-19 before): lined up along the leader's heading where its route
     turned, the file's tail slots lay across a box; the last two agents were
     drawn into a pocket behind it, cut off, and the run stalled 4 m short of
-    the goal. Lined up the way the swarm came, it arrives and re-forms."""
+    the goal. Lined up the way the swarm came, it arrives and re-forms.
+    (Since the PID feeds the reference's jerk forward, none of the PID's maze
+    runs at N = 8, seeds 0-19, nor the ideal model's, seeds 0-59, stalls with
+    the rule switched off, so no run here shows it missing; the test above
+    holds where it lines the file up.)"""
     job = study.Job("maze", 8, "pid", 5)
     assert not study.failed_criteria(study.run_job(job))
-    _switched_off("the way it came", monkeypatch)
-    row = study.run_job(job)
-    assert row["status"] == "stalled", row["status"]
 
 
 def test_the_study_s_one_stall_re_forms_now_and_stalls_without_the_let_go_rules(monkeypatch):
