@@ -80,7 +80,7 @@ ERROR_LIMITS = {
 # ERROR_LIMITS["jerk"] (g/s), the SE(3) law's JERK_LIMIT: it passes a smooth
 # path's and cuts a hand-over's spikes. Without it the cascade's attitude lagged
 # the reference on slow-tilting vehicles: generated vehicles 36 and 99 (2.9 and
-# 1.5 kg, 0.4 m arms, 51-56 ms lag) left 6.1% and 7.5% of samples beyond 0.15 m
+# 1.5 kg, 0.4 m arms, 51-56 ms lag) left 6.3% and 7.0% of samples beyond 0.15 m
 # in tracking-sinusoidal, now 3.1% and 3.3%. At 0.3 g/s the Crazyflie's swarms
 # tracked a little closer but vehicle 99 failed (5.4%); see docs/limitations.md.
 POSITION_RATE = 100.0  # Hz, the Crazyflie's position loop
