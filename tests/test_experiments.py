@@ -1,6 +1,7 @@
 """The experiment scripts and the demo, run headless as a user would, at low
 resolution and a few iterations."""
 
+import functools
 import importlib.util
 import json
 import os
@@ -164,6 +165,7 @@ DEMO = pytest.mark.xdist_group("demo")  # one worker runs the demo once for thes
 DEMO_ITERATIONS = 8
 
 
+@functools.cache
 def _demo_script():
     spec = importlib.util.spec_from_file_location("demo_script", ROOT / "scripts" / "demo.py")
     module = importlib.util.module_from_spec(spec)

@@ -195,7 +195,7 @@ def test_the_file_lines_up_the_way_the_swarm_came():
         np.testing.assert_array_equal(lead.file_order, [0, 2, 1, 3])
 
 
-def test_a_file_that_lines_up_the_way_it_came_leaves_no_agent_behind_a_box():
+def test_the_maze_run_that_once_stalled_behind_a_box_arrives():
     """Maze, N = 8, seed 5, PID (the one physical failure of the study's
     seeds 0-19 before): lined up along the leader's heading where its route
     turned, the file's tail slots lay across a box; the last two agents were

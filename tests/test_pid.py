@@ -112,33 +112,36 @@ def test_the_position_loop_runs_at_100_hz():
     assert pid.update(p, eye, zero, zero, moved, zero, zero)[0, 0] > first[0, 0]
 
 
-def test_the_reference_s_jerk_is_fed_forward_as_the_turn_of_the_lift(monkeypatch):
+@pytest.mark.parametrize("yaw", [0.0, 0.5 * np.pi])
+def test_the_reference_s_jerk_is_fed_forward_as_the_turn_of_the_lift(yaw, monkeypatch):
     """At hover, a reference whose acceleration starts to grow along x at a jerk
-    j asks the body z axis to turn towards x at j / g (pid.jerk_turn: b3 x j /
-    |a + g|): a pitch rate, fed to the rate loop as its command, so the
-    torque about y grows by J kr j / g (and by the attitude loop's share of
-    the step's turn, ka dt of it); without the feed-forward (a jerk limit of
-    0) there is none."""
+    j asks the body z axis to turn towards x at j / g about world y (pid.
+    jerk_turn: b3 x j / |a + g|): a body rate, fed to the rate loop as its
+    command, so the torque about that axis grows by J kr j / g (and by the
+    attitude loop's share of the step's turn, ka dt of it); without the
+    feed-forward (a jerk limit of 0) there is none. Yawed a quarter turn, world
+    y is the body's x: the same turn is a roll."""
     params = vehicle_params(mujoco.MjModel.from_xml_path(str(vehicle_path("crazyflie"))))
     gains, dt, g = design_pid(params), params.timestep, params.gravity
     jerk = 0.2 * g  # within the limit (1 g/s)
-    p, zero, eye = np.array([[0.0, 0, 1]]), np.zeros((1, 3)), np.eye(3)[None]
+    c, s = np.cos(yaw), np.sin(yaw)
+    rot = np.array([[[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]])  # body to world
+    p, zero = np.array([[0.0, 0, 1]]), np.zeros((1, 3))
 
-    def pitch_torque():
+    def wrench():
         pid = PIDController(gains, 1, dt)
-        pid.update(p, eye, zero, zero, p, zero, zero)  # the position loop's tick
+        pid.update(p, rot, zero, zero, p, zero, zero)  # the position loop's tick
         a_ref = np.array([[jerk * dt, 0.0, 0.0]])
-        return pid.update(p, eye, zero, zero, p, zero, a_ref)[0]
+        return pid.update(p, rot, zero, zero, p, zero, a_ref)[0]
 
-    fed = pitch_torque()
+    fed = wrench()
     monkeypatch.setitem(ERROR_LIMITS, "jerk", 0.0)
-    plain = pitch_torque()
-    np.testing.assert_allclose(plain[1:], 0.0, atol=1e-15)
-    turn = jerk / g  # rad/s about y
-    expected = params.inertia[1, 1] * gains.rate[1] * turn * (1.0 + gains.attitude[1] * dt)
-    assert fed[2] == pytest.approx(expected, rel=1e-3)
-    assert fed[0] == plain[0]  # the thrust: held from the position loop's tick
-    np.testing.assert_allclose(fed[[1, 3]], 0.0, atol=1e-12)
+    plain = wrench()
+    turn = rot[0].T @ [0.0, jerk / g, 0.0]  # rad/s in the body frame
+    axis = int(np.argmax(np.abs(turn)))
+    gain = gains.rate[axis] * (1.0 + gains.attitude[axis] * dt)
+    expected = params.inertia[axis, axis] * gain * turn[axis]
+    np.testing.assert_allclose(fed - plain, np.eye(4)[1 + axis] * expected, rtol=1e-3, atol=1e-12)
 
 
 def test_roll_pitch_and_yaw_at_their_limits_at_once_fit_the_rotors(tmp_path):

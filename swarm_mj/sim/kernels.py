@@ -23,8 +23,8 @@ the laws' own; the gains and limits one record of `CONSTANTS`, filled from
 the designs and the controller modules' limits when the run begins; the run's
 accumulators one record of `SCALARS`. Compiled once per machine and cached
 (numba's cache=True, with a stamp that covers the laws' files): the first
-physical run on a fresh install compiles for about 20 s (22 s on a 2-core AMD
-EPYC, see docs/performance.md), later processes load it in well under one.
+physical run on a fresh install takes about 27 s, most of it compiling (on a
+2-core AMD EPYC, see docs/performance.md), later processes load it in well under one.
 """
 
 from __future__ import annotations
@@ -146,8 +146,8 @@ def _step(b, score, control, use_measured, check, controller, work, rot):
     """`step`'s body, on the caller's scratch arrays. The laws are inlined
     into it (a call per vehicle passing a dozen arrays would cost their
     reference counts); it is called, once per physics step, by `step` and
-    `fly`: inlined into both it was compiled twice, 79 s of a fresh install's
-    first run instead of 22 (docs/performance.md)."""
+    `fly`: inlined into both it was compiled twice, and a fresh install's
+    first run took 75 s instead of 27 (docs/performance.md)."""
     qpos, qvel, xfrc, adr, st = b.qpos, b.qvel, b.xfrc, b.adr, b.state
     sc = b.scalars[0]
     c = b.constants[0]
