@@ -81,7 +81,7 @@ ERROR_LIMITS = {
 # path's and cuts a hand-over's spikes. Without it the cascade's attitude lagged
 # the reference on slow-tilting vehicles: generated vehicles 36 and 99 (2.9 and
 # 1.5 kg, 0.4 m arms, 51-56 ms lag) left 6.3% and 7.0% of samples beyond 0.15 m
-# in tracking-sinusoidal, now 3.1% and 3.3%. At 0.3 g/s the Crazyflie's swarms
+# in tracking-sinusoidal, now 3.3% and 1.5%. At 0.3 g/s the Crazyflie's swarms
 # tracked a little closer but vehicle 99 failed (5.4%); see docs/limitations.md.
 POSITION_RATE = 100.0  # Hz, the Crazyflie's position loop
 LAG_SPEEDUP = 2.0  # pole sum of every channel in units of 1/tau (1 + kdd); 3 was unstable
@@ -411,12 +411,13 @@ def attitude_error(rot, b3_des, err):
 
 
 @inlined
-def jerk_turn(s, c, rot, first, rate_ff, work):
+def jerk_turn(s, c, rot, first, held, rate_ff, work):
     """The turn of b3_des the reference's jerk asks for (SE(3)'s W_d,
     controllers/se3.py): w = b3_des x j / |a + g|, j the change of the
     fed-forward acceleration over the step, clipped to the jerk limit. Into
-    `rate_ff` (3,) in the body frame; b3_des, held between runs of the
-    position loop, turns with it step by step, so the attitude loop does not
+    `rate_ff` (3,) in the body frame; b3_des, `held` from an earlier run of
+    the position loop (not computed at this step, from this step's
+    reference), turns with it step by step, so the attitude loop does not
     pull back what the rate is turning. Scratch rows 11-12."""
     j = work[11]
     for a in range(3):
@@ -428,12 +429,14 @@ def jerk_turn(s, c, rot, first, rate_ff, work):
     w[0] = k * (d[1] * j[2] - d[2] * j[1])
     w[1] = k * (d[2] * j[0] - d[0] * j[2])
     w[2] = k * (d[0] * j[1] - d[1] * j[0])
-    turn = (w[1] * d[2] - w[2] * d[1], w[2] * d[0] - w[0] * d[2], w[0] * d[1] - w[1] * d[0])
+    if held:
+        turn = (w[1] * d[2] - w[2] * d[1], w[2] * d[0] - w[0] * d[2], w[0] * d[1] - w[1] * d[0])
+        for a in range(3):
+            d[a] += c.pid_dt * turn[a]
+        norm = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        for a in range(3):
+            d[a] /= norm
     for a in range(3):
-        d[a] += c.pid_dt * turn[a]
-    norm = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-    for a in range(3):
-        d[a] /= norm
         rate_ff[a] = rot[0, a] * w[0] + rot[1, a] * w[1] + rot[2, a] * w[2]
 
 
@@ -452,7 +455,7 @@ def pid_update(s, c, pos, rot, vel, rate, run_position, first, out, work):
         s.held_acc[0] * rot[0, 2] + s.held_acc[1] * rot[1, 2] + (s.held_acc[2] + g) * rot[2, 2]
     )
     rate_ff = work[13]
-    jerk_turn(s, c, rot, first, rate_ff, work)
+    jerk_turn(s, c, rot, first, not run_position, rate_ff, work)
     err = work[11]
     attitude_error(rot, s.b3_des, err)
     alpha = work[12]
