@@ -81,8 +81,9 @@ ERROR_LIMITS = {
 # path's and cuts a hand-over's spikes. Without it the cascade's attitude lagged
 # the reference on slow-tilting vehicles: generated vehicles 36 and 99 (2.9 and
 # 1.5 kg, 0.4 m arms, 51-56 ms lag) left 6.3% and 7.0% of samples beyond 0.15 m
-# in tracking-sinusoidal, now 3.3% and 1.5%. At 0.3 g/s the Crazyflie's swarms
-# tracked a little closer but vehicle 99 failed (5.4%); see docs/limitations.md.
+# in tracking-sinusoidal, now 3.3% and 1.5%. At 0.3 g/s (on a first version)
+# the Crazyflie's swarms tracked a little closer but vehicle 99 failed (5.4%);
+# see docs/limitations.md.
 POSITION_RATE = 100.0  # Hz, the Crazyflie's position loop
 LAG_SPEEDUP = 2.0  # pole sum of every channel in units of 1/tau (1 + kdd); 3 was unstable
 # Share of the rotors' angular acceleration authority the rate loop may ask for;
