@@ -342,6 +342,18 @@ def test_trajectories_start_and_end_on_the_path(kind):
     assert np.all(np.linalg.norm(np.diff(pts, axis=0), axis=1) < 0.1 * (0.5 + 2 * np.pi * 1.5 / 5))
 
 
+def test_the_sawtooth_is_the_triangle_wave_of_arcsin_sin():
+    """The sawtooth's lateral offset, written in closed form (machine-independent
+    bits), is (2 / pi) arcsin(sin(2 pi t / period)) times the amplitude."""
+    start, end = np.array([0.0, 0, 1]), np.array([10.0, 0, 1])
+    t = np.linspace(0.0, 20.0, 4001)  # 10 m at 0.5 m/s: 4 periods of 5 s
+    pts = trajectory_point(
+        "sawtooth", t, start=start, end=end, speed=0.5, amplitude=1.5, period=5.0
+    )
+    want = 1.5 * (2.0 / np.pi) * np.arcsin(np.sin(2.0 * np.pi * t / 5.0))
+    np.testing.assert_allclose(pts[:, 1], want, atol=1e-12)
+
+
 def test_step_towards_is_bounded():
     p = step_towards(np.zeros(3), np.array([3.0, 4.0, 0.0]), 1.0)
     np.testing.assert_allclose(p, [0.6, 0.8, 0.0])

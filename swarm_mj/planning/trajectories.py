@@ -57,8 +57,12 @@ def trajectory_point(
     elif kind == "sinusoidal":
         lateral = amplitude * np.sin(2.0 * np.pi * phase)
     elif kind == "sawtooth":
-        # Triangle wave starting at 0, rising to +A at a quarter period.
-        lateral = amplitude * (2.0 / np.pi) * np.arcsin(np.sin(2.0 * np.pi * phase))
+        # Triangle wave starting at 0, rising to +A at a quarter period:
+        # (2 / pi) arcsin(sin(2 pi phase)) in closed form. numpy's arcsin
+        # rounds differently on CPUs with AVX-512 (its SIMD path) than on
+        # those without; mod, abs and arithmetic round the same everywhere.
+        u = np.mod(phase + 0.25, 1.0)
+        lateral = amplitude * (1.0 - 4.0 * np.abs(u - 0.5))
     else:
         raise ValueError(f"unknown trajectory {kind!r}; expected one of {', '.join(TRAJECTORIES)}")
     return base + lateral[..., None] * lateral_axis(start, end)
