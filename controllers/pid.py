@@ -35,9 +35,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers import rows
 from controllers.compiled import WORK_COLUMNS, WORK_ROWS, decorators
 from controllers.reference import STATE as REFERENCE_STATE
-from controllers.rows import body_torque, clip, row_scale
+from controllers.rows import body_torque, clip, jerk_rate, row_scale
 from controllers.vehicle import VehicleParams, angular_acceleration_authority, vehicle_params
 
 compiled, inlined = decorators(__file__)
@@ -74,16 +75,9 @@ ERROR_LIMITS = {
     "velocity": 1.0,
     "feedforward": 0.5,
     "tilt_acceleration": 0.8,
-    "jerk": 1.0,
 }
-# The reference's jerk fed forward as a body rate (`jerk_turn`) is clipped to
-# ERROR_LIMITS["jerk"] (g/s), the SE(3) law's JERK_LIMIT: it passes a smooth
-# path's and cuts a hand-over's spikes. Without it the cascade's attitude lagged
-# the reference on slow-tilting vehicles: generated vehicles 36 and 99 (2.9 and
-# 1.5 kg, 0.4 m arms, 51-56 ms lag) left 6.3% and 7.0% of samples beyond 0.15 m
-# in tracking-sinusoidal, now 3.3% and 1.5%. At 0.3 g/s (on a first version)
-# the Crazyflie's swarms tracked a little closer but vehicle 99 failed (5.4%);
-# see docs/limitations.md.
+# The reference's jerk is fed forward as a body rate (`jerk_turn`), clipped to
+# rows.JERK_LIMIT, as the SE(3) law's W_d.
 POSITION_RATE = 100.0  # Hz, the Crazyflie's position loop
 LAG_SPEEDUP = 2.0  # pole sum of every channel in units of 1/tau (1 + kdd); 3 was unstable
 # Share of the rotors' angular acceleration authority the rate loop may ask for;
@@ -307,7 +301,7 @@ def fill_constants(record, gains: PIDGains, dt: float) -> None:
     record["pid_velocity_limit"] = ERROR_LIMITS["velocity"]
     record["pid_feedforward_limit"] = ERROR_LIMITS["feedforward"]
     record["pid_tilt_limit"] = ERROR_LIMITS["tilt_acceleration"]
-    record["pid_jerk_limit"] = ERROR_LIMITS["jerk"]
+    record["pid_jerk_limit"] = rows.JERK_LIMIT
     record["pid_integral_speed"] = INTEGRAL_SPEED
     record["pid_integral_limit"] = INTEGRAL_LIMIT
 
@@ -413,23 +407,16 @@ def attitude_error(rot, b3_des, err):
 
 @inlined
 def jerk_turn(s, c, rot, first, held, rate_ff, work):
-    """The turn of b3_des the reference's jerk asks for (SE(3)'s W_d,
-    controllers/se3.py): w = b3_des x j / |a + g|, j the change of the
-    fed-forward acceleration over the step, clipped to the jerk limit. Into
-    `rate_ff` (3,) in the body frame; b3_des, `held` from an earlier run of
-    the position loop (not computed at this step, from this step's
-    reference), turns with it step by step, so the attitude loop does not
-    pull back what the rate is turning. Scratch rows 11-12."""
-    j = work[11]
-    for a in range(3):
-        j[a] = 0.0 if first else s.ff_scale * (s.ref_a[a] - s.last_ref_a[a]) / c.pid_dt
-        s.last_ref_a[a] = s.ref_a[a]
-    k = row_scale(j[0], j[1], j[2], c.pid_jerk_limit * c.pid_gravity) / s.lift
+    """The turn of b3_des the reference's jerk asks for (`rows.jerk_rate`, as
+    the SE(3) law's W_d): w = b3_des x j / |a + g|, into `rate_ff` (3,) in
+    the body frame. b3_des, `held` from an earlier run of the position loop
+    (not computed at this step, from this step's reference), turns with it
+    step by step, so the attitude loop does not pull back what the rate is
+    turning. Scratch row 12."""
     d = s.b3_des
     w = work[12]  # world frame
-    w[0] = k * (d[1] * j[2] - d[2] * j[1])
-    w[1] = k * (d[2] * j[0] - d[0] * j[2])
-    w[2] = k * (d[0] * j[1] - d[1] * j[0])
+    limit = c.pid_jerk_limit * c.pid_gravity
+    jerk_rate(s.ref_a, s.last_ref_a, s.ff_scale, c.pid_dt, first, d, limit, s.lift, w)
     if held:
         turn = (w[1] * d[2] - w[2] * d[1], w[2] * d[0] - w[0] * d[2], w[0] * d[1] - w[1] * d[0])
         for a in range(3):

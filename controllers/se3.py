@@ -12,12 +12,13 @@ terms):
     M     = J (-kr e_R - kw e_W) + W x J W
 
 b1c = (1, 0, 0): the references carry no yaw (heading zero). W_d is the turn
-of b3d the reference's jerk asks for (Mellinger and Kumar's h_omega; the jerk
-is the change of the reference's acceleration over a step, clipped to
-JERK_LIMIT), with the paper's term -J (W x R^T R_d W_d); the derivative of
-F_des's feedback terms (it needs the measured acceleration) is left out, so
-W_d is pure feedforward and leaves the placed poles where they are. W_d' is
-taken as 0 (it would need the reference's snap), and its term with it.
+of b3d the reference's jerk asks for (Mellinger and Kumar's h_omega,
+`rows.jerk_rate`, which the PID feeds forward too; the jerk is the change of
+the reference's acceleration over a step, clipped to rows.JERK_LIMIT), with
+the paper's term -J (W x R^T R_d W_d); the derivative of F_des's feedback
+terms (it needs the measured acceleration) is left out, so W_d is pure
+feedforward and leaves the placed poles where they are. W_d' is taken as 0
+(it would need the reference's snap), and its term with it.
 
 The paper's model applies the wrench at once; here the rotors lag (tau). A
 proportional loop on the rotors' present thrusts (the state the LQR also
@@ -58,7 +59,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers import mixer
+from controllers import mixer, rows
 from controllers.compiled import WORK_COLUMNS, WORK_ROWS, decorators
 from controllers.mixer import to_wrench
 from controllers.pid import (
@@ -69,7 +70,7 @@ from controllers.pid import (
     lateral_design,
 )
 from controllers.reference import STATE as REFERENCE_STATE
-from controllers.rows import body_torque, row_scale
+from controllers.rows import body_torque, jerk_rate, row_scale
 from controllers.vehicle import VehicleParams, vehicle_params
 
 compiled, inlined = decorators(__file__)
@@ -85,12 +86,6 @@ ERROR_LIMITS = {
     "tilt_acceleration": 0.8,
 }
 FALL_LIMIT = 0.9  # g: never ask to fall faster than this (b3d stays up)
-# The reference's jerk fed forward as W_d is clipped to this (g/s; W_d is then
-# at most about 1 rad/s): it passes the smooth paths (the sinusoid's is 0.2
-# g/s) and cuts the spikes of a hand-over, which the feedback handles. Unclipped,
-# those put every vehicle on the ground; 0 (W_d = 0) left 3.2% of samples
-# beyond 0.15 m in formation-square against 1.4%, 0.5 and 2 gave 2.6% and 1.0%.
-JERK_LIMIT = 1.0
 
 
 @dataclass(frozen=True)
@@ -202,7 +197,7 @@ def fill_constants(record, gains: SE3Gains, dt: float) -> None:
     record["se3_feedforward_limit"] = ERROR_LIMITS["feedforward"]
     record["se3_tilt_limit"] = ERROR_LIMITS["tilt_acceleration"]
     record["se3_fall_limit"] = FALL_LIMIT
-    record["se3_jerk_limit"] = JERK_LIMIT
+    record["se3_jerk_limit"] = rows.JERK_LIMIT
     record["se3_dt"] = dt
     record["se3_thrust_loop"] = gains.thrust_loop
     record["se3_alpha"] = gains.angular_acceleration_limit
@@ -290,27 +285,17 @@ def se3_law(s, c, pos, rot, vel, rate, first, out, work):
     err = work[14]
     attitude_error(rot, rd, err)
     # W_d from the reference's jerk (Mellinger and Kumar 2011): the turn of
-    # b3d that the fed-forward acceleration asks for, h = (j - (b3d . j) b3d)
-    # / |F_des / m|; W_d = (-h . b2d, h . b1d, 0) in R_d's frame. Pure
-    # feedforward: the feedback terms' derivative is left out, so the placed
-    # poles stay where they are.
-    h = work[7]
-    for a in range(3):
-        h[a] = 0.0 if first else kf * (s.ref_a[a] - s.last_ref_a[a]) / c.se3_dt
-        s.last_ref_a[a] = s.ref_a[a]
-    k = row_scale(h[0], h[1], h[2], c.se3_jerk_limit * g)
-    along = (h[0] * rd[0, 2] + h[1] * rd[1, 2] + h[2] * rd[2, 2]) * k
-    fn = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) / m
-    for a in range(3):
-        h[a] = (h[a] * k - along * rd[a, 2]) / fn
-    wx = -(h[0] * rd[0, 1] + h[1] * rd[1, 1] + h[2] * rd[2, 1])
-    wy = h[0] * rd[0, 0] + h[1] * rd[1, 0] + h[2] * rd[2, 0]
+    # b3d that the fed-forward acceleration asks for, b3d x j / |F_des / m|
+    # (`rows.jerk_rate`). Pure feedforward: the feedback terms' derivative is
+    # left out, so the placed poles stay where they are.
+    w = work[7]  # world frame
+    lift = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) / m
+    limit = c.se3_jerk_limit * g
+    jerk_rate(s.ref_a, s.last_ref_a, kf, c.se3_dt, first, rd[:, 2], limit, lift, w)
     # R^T R_d W_d: W_d into the present body frame.
     wd = work[9]
     for a in range(3):
-        wd[a] = 0.0
-        for b in range(3):
-            wd[a] += rot[b, a] * (wx * rd[b, 0] + wy * rd[b, 1])
+        wd[a] = rot[0, a] * w[0] + rot[1, a] * w[1] + rot[2, a] * w[2]
     # M = J (-kr e_R - kw e_W) + W x J W - J (W x R^T R_d W_d)   (W_d' = 0)
     alpha = work[7]
     for a in range(3):

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import swarm_mj
-from controllers import CONTROLLERS, UnknownController, compiled, lqr, pid, se3
+from controllers import CONTROLLERS, UnknownController, compiled, lqr, pid, rows, se3
 from controllers.lqr import design_lqr, integrate_position_error
 from controllers.reference import ReferenceGenerator, acceleration_limit, reference_bandwidth
 from controllers.rows import clip_rows
@@ -233,20 +233,22 @@ def test_fly_equals_the_per_step_path(monkeypatch, scenario, controller):
 
 
 @pytest.mark.parametrize(
-    ("module", "name", "value"),
+    ("module", "name", "value", "controller"),
     [
-        (lqr, "INTEGRAL_LIMIT", 0.0),  # no integral action
-        (pid, "INTEGRAL_LIMIT", 0.0),
-        (lqr, "ERROR_LIMITS", {**lqr.ERROR_LIMITS, "position": 0.02}),
-        (se3, "JERK_LIMIT", 0.0),  # no W_d feedforward
+        (lqr, "INTEGRAL_LIMIT", 0.0, "lqr"),  # no integral action
+        (pid, "INTEGRAL_LIMIT", 0.0, "pid"),
+        (lqr, "ERROR_LIMITS", {**lqr.ERROR_LIMITS, "position": 0.02}, "lqr"),
+        (rows, "JERK_LIMIT", 0.0, "se3"),  # no W_d feedforward
+        (rows, "JERK_LIMIT", 0.0, "pid"),  # no jerk feed-forward
     ],
-    ids=["lqr-integral", "pid-integral", "lqr-position", "se3-jerk"],
+    ids=["lqr-integral", "pid-integral", "lqr-position", "se3-jerk", "pid-jerk"],
 )
-def test_a_limit_changed_at_run_time_changes_the_flight(monkeypatch, module, name, value):
+def test_a_limit_changed_at_run_time_changes_the_flight(
+    monkeypatch, module, name, value, controller
+):
     """Limits reach the compiled loop as fields of its constants, filled when a
     run begins: a change to the controller module's limit changes the physical
     flight (cached compiled code notwithstanding), and undoing it restores it."""
-    controller = {lqr: "lqr", pid: "pid", se3: "se3"}[module]
 
     def rmse():
         m = swarm_mj.simulate(
@@ -287,6 +289,37 @@ def test_the_registry_names_the_controllers_and_refuses_others():
     assert isinstance(CONTROLLERS["pid"].design(model), pid.PIDGains)
     assert math.isfinite(CONTROLLERS["lqr"].design(model).integral_time)
     assert isinstance(CONTROLLERS["se3"].design(model), se3.SE3Gains)
+
+
+def test_the_jerk_turns_the_thrust_axis_by_its_part_across_it_and_no_faster_than_its_limit():
+    """rows.jerk_rate (the PID's jerk feed-forward and the SE(3) law's W_d):
+    the thrust axis b3 turns at b3 x j / lift, so a jerk along b3 does not
+    turn it and one across it does at |j| / lift, towards j; beyond the limit
+    the jerk is clipped to it; the first step has no jerk; the last
+    acceleration becomes this step's."""
+    from controllers.rows import jerk_rate
+
+    rng = np.random.default_rng(3)
+    dt, lift, out = 0.002, 9.81, np.zeros(3)
+    for _ in range(200):
+        b3 = rng.normal(size=3)
+        b3 /= np.linalg.norm(b3)
+        across = np.cross(b3, rng.normal(size=3))
+        across *= rng.uniform(0.1, 5.0) / np.linalg.norm(across)  # m/s^3
+        along = rng.normal() * b3
+        last, now = rng.normal(size=3), np.zeros(3)
+        now[:] = last + (across + along) * dt
+        kept = last.copy()
+        jerk_rate(now, kept, 1.0, dt, False, b3, 1e3, lift, out)
+        np.testing.assert_allclose(out, np.cross(b3, across) / lift, atol=1e-9)
+        np.testing.assert_allclose(np.linalg.norm(out), np.linalg.norm(across) / lift, rtol=1e-6)
+        assert np.all(kept == now)
+        limit = 0.5 * np.linalg.norm(across + along)
+        jerk_rate(now, last.copy(), 1.0, dt, False, b3, limit, lift, out)
+        scale = limit / np.linalg.norm(across + along)
+        np.testing.assert_allclose(out, scale * np.cross(b3, across) / lift, atol=1e-9)
+        jerk_rate(now, last.copy(), 1.0, dt, True, b3, 1e3, lift, out)
+        assert not out.any()
 
 
 def test_a_row_inside_its_bound_is_scaled_by_exactly_what_the_root_would_give():

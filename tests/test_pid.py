@@ -4,6 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from controllers import rows
 from controllers.lqr import design_lqr
 from controllers.pid import (
     ERROR_LIMITS,
@@ -135,7 +136,7 @@ def test_the_reference_s_jerk_is_fed_forward_as_the_turn_of_the_lift(yaw, monkey
         return pid.update(p, rot, zero, zero, p, zero, a_ref)[0]
 
     fed = wrench()
-    monkeypatch.setitem(ERROR_LIMITS, "jerk", 0.0)
+    monkeypatch.setattr(rows, "JERK_LIMIT", 0.0)
     plain = wrench()
     turn = rot[0].T @ [0.0, jerk / g, 0.0]  # rad/s in the body frame
     axis = int(np.argmax(np.abs(turn)))
