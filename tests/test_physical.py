@@ -152,16 +152,17 @@ def _closest_waypoints(result, to_leader=False) -> float:
 
 
 def test_a_tracking_leader_gives_way_where_a_follower_cannot_make_room(monkeypatch):
-    """tracking-sinusoidal, seed 20, SE(3): a new leader flies at its path
+    """tracking-sinusoidal, seed 40, SE(3): a new leader flies at its path
     through a follower whose vehicle lags, so the speed bound holds the
     follower's waypoint short of making room. The leader takes the rest, and
-    every pair of waypoints keeps the safety distance; held to its path
-    regardless, two come to 0.93 of it. (The PID's seed 1 came to 0.62 of it
-    before its jerk feed-forward, 0.97 since.)"""
+    every pair of waypoints keeps the safety distance (1.06 of it); held to
+    its path regardless, two come to 0.81 of it. Of SE(3)'s seeds 0-59, five
+    come short so (0.58-0.98; seed 20, the first found, 0.93). (The PID's
+    seed 1 came to 0.62 of it before its jerk feed-forward, 0.97 since.)"""
     from swarm_mj.planning.planner import Planner
 
     def fly():
-        return swarm_mj.simulate("tracking-sinusoidal", model="physical", seed=20, controller="se3")
+        return swarm_mj.simulate("tracking-sinusoidal", model="physical", seed=40, controller="se3")
 
     safety = load_scenario("tracking-sinusoidal").swarm.safety_distance
     r = fly()
