@@ -21,6 +21,14 @@ timed in turns in one run (median of --repeats, microseconds per `mj_step`):
     python scripts/scene_cost.py --agents 256 --timers   # MuJoCo's own timers, us a step
     python scripts/scene_cost.py --agents 16 --motion    # implicitfast against Euler
     python scripts/scene_cost.py --accuracy --vehicle research_quad  # each integrator's error
+    python scripts/scene_cost.py --laws          # the compiled step alone, ns a vehicle
+
+`--laws` times the closed loop's compiled step (`kernels.step`) alone, for
+each built-in controller, called from Python on a hovering run's bound arrays
+with no MuJoCo step between: its scoring half (reference step, tracking
+error, failure checks) and its control half (law, mixer, rotor wrench and
+lag), less the cost of the call itself (boxing its arrays), in nanoseconds a
+vehicle (best of --repeats rounds of --steps calls).
 
 `--accuracy` flies one vehicle of the scene tumbling free (no gravity, no
 forces) for 1 s from a few spin rates, at the scene's physics step with
@@ -33,6 +41,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
+import time
 from pathlib import Path
 
 import mujoco
@@ -172,6 +181,37 @@ def accuracy(vehicle: str) -> list[str]:
     return rows
 
 
+def law_costs(agents: int, controller: str, calls: int, repeats: int) -> dict[str, float]:
+    """ns a vehicle of `kernels.step`'s halves for `agents` hovering vehicles
+    flown by `controller`, and us of the call itself."""
+    from swarm_mj.sim.models import model as get_model
+    from swarm_mj.sim.planners import ask
+    from swarm_mj.sim.simulate import open_run
+
+    run = open_run(bench.hover_scenario(agents, 1.0), get_model("physical"), controller)
+    run.advance(ask(run.planner, run.observe()))  # one iteration: a live reference
+    loop = run.loop
+
+    def us(**flags) -> float:
+        loop.step(measured=False, **flags)
+        best = np.inf
+        for _ in range(repeats):
+            start = time.perf_counter()
+            for _ in range(calls):
+                loop.step(measured=False, **flags)
+            best = min(best, (time.perf_counter() - start) / calls)
+        return 1e6 * best
+
+    call = us(score=False, control=False, check=False)
+    score = us(score=True, control=False, check=True)
+    control = us(score=False, control=True, check=False)
+    return {
+        "call us": call,
+        "scoring ns": 1e3 * (score - call) / agents,
+        "control ns": 1e3 * (control - call) / agents,
+    }
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--agents", default="4,16,64,256")
@@ -181,7 +221,20 @@ def main(argv=None) -> int:
     parser.add_argument("--motion", action="store_true", help="implicitfast against Euler instead")
     parser.add_argument("--accuracy", action="store_true", help="each integrator's error instead")
     parser.add_argument("--vehicle", default="crazyflie", help="for --accuracy")
+    parser.add_argument("--laws", action="store_true", help="the compiled step alone instead")
     args = parser.parse_args(argv)
+    if args.laws:
+        print("| N | controller | call us | scoring ns a vehicle | control ns a vehicle |")
+        print("|---|---|---|---|---|")
+        for n in (int(a) for a in args.agents.split(",")):
+            for controller in ("lqr", "pid", "se3"):
+                c = law_costs(n, controller, args.steps * 4, args.repeats)
+                print(
+                    f"| {n} | {controller} | {c['call us']:.1f} | {c['scoring ns']:.0f} | "
+                    f"{c['control ns']:.0f} |",
+                    flush=True,
+                )
+        return 0
     if args.accuracy:
         print(f"{args.vehicle}, 1 s tumbling, against RK4 at 1e-5 s:")
         print("\n".join(accuracy(args.vehicle)))
