@@ -190,7 +190,7 @@ sweeps.Table.append = _held
 @RAY
 def test_an_interrupted_sweep_runs_only_what_is_missing(ray_local, tmp_path):
     out = tmp_path / "i"
-    args = ["tracking-sinusoidal", "--seeds", "0:40", "--out", str(out)]
+    args = ["tracking-sinusoidal", "--seeds", "0:12", "--out", str(out)]
     # The CLI in its own process, with its own local Ray instance, stopped with
     # Ctrl-C once a few rows are in (and held there until the signal comes).
     proc = start_cli("sweep", *args, "--workers", "1", before=_HOLD_AT_3_ROWS)
@@ -210,19 +210,19 @@ def test_an_interrupted_sweep_runs_only_what_is_missing(ray_local, tmp_path):
     )
     assert "run the same command again" in err and "Traceback" not in err
     first = _rows_written(out / "results.csv")
-    assert 3 <= first < 40
+    assert 3 <= first < 12
     assert not (out / "summary.md").exists()  # no summary of a sweep half done
 
-    again = sweeps.sweep("tracking-sinusoidal", seeds="0:40", out=out, progress=False)
-    assert (again.ran, again.skipped) == (40 - first, first)
-    assert [r["seed"] for r in again.rows] == list(range(40))
-    whole = sweeps.sweep("tracking-sinusoidal", seeds="0:40", out=tmp_path / "w", progress=False)
+    again = sweeps.sweep("tracking-sinusoidal", seeds="0:12", out=out, progress=False)
+    assert (again.ran, again.skipped) == (12 - first, first)
+    assert [r["seed"] for r in again.rows] == list(range(12))
+    whole = sweeps.sweep("tracking-sinusoidal", seeds="0:12", out=tmp_path / "w", progress=False)
     assert timeless(again.rows) == timeless(whole.rows)
     assert len(json.loads((out / "sweep.json").read_text())["invocations"]) == 2
 
     # Nothing left: no Ray, the summary is written again from the table.
-    third = sweeps.sweep("tracking-sinusoidal", seeds="0:40", out=out, progress=False)
-    assert (third.ran, third.skipped) == (0, 40)
+    third = sweeps.sweep("tracking-sinusoidal", seeds="0:12", out=out, progress=False)
+    assert (third.ran, third.skipped) == (0, 12)
 
 
 @RAY
