@@ -28,7 +28,7 @@ each built-in controller, called from Python on a hovering run's bound arrays
 with no MuJoCo step between: its scoring half (reference step, tracking
 error, failure checks) and its control half (law, mixer, rotor wrench and
 lag), less the cost of the call itself (boxing its arrays), in nanoseconds a
-vehicle (best of --repeats rounds of --steps calls).
+vehicle (best of --repeats rounds of 4 x --steps calls).
 
 `--accuracy` flies one vehicle of the scene tumbling free (no gravity, no
 forces) for 1 s from a few spin rates, at the scene's physics step with

@@ -297,8 +297,7 @@ def test_the_jerk_turns_the_thrust_axis_by_its_part_across_it_and_no_faster_than
     turn it and one across it does at |j| / lift, towards j; beyond the limit
     the jerk is clipped to it; the first step has no jerk; the last
     acceleration becomes this step's."""
-    from controllers.rows import jerk_rate
-
+    jerk_rate = rows.jerk_rate
     rng = np.random.default_rng(3)
     dt, lift, out = 0.002, 9.81, np.zeros(3)
     for _ in range(200):
